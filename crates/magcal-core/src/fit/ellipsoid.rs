@@ -36,8 +36,14 @@
 
 use nalgebra::{Matrix3, SMatrix, SVector, SymmetricEigen, Vector3};
 
+use super::kernel;
 use crate::error::{Error, Result};
 use crate::linalg::{cholesky_upper, solve_upper_normal};
+
+/// Smallest slice each thread of
+/// [`EllipsoidAccumulator::from_slice_parallel`] takes (below twice this the
+/// slice is summed on one thread: spawning costs more than it saves).
+pub const PARALLEL_CHUNK: usize = 1 << 15;
 
 /// Unknowns of the linear fit (and so the minimum number of samples).
 pub const UNKNOWNS: usize = 9;
@@ -59,6 +65,21 @@ pub enum Solver {
     NormalEquations,
     /// Batch column-pivoted QR of the m × 9 design.
     Qr,
+    /// A request, never the solver of a fit: the normal equations, re-solved
+    /// by QR when the design is ill-conditioned ([`fit_ellipsoid_auto`]).
+    Auto,
+}
+
+/// Fits by the requested solver ([`Solver::Auto`]: [`fit_ellipsoid_auto`]).
+///
+/// # Errors
+/// As [`fit_ellipsoid`].
+pub fn fit_ellipsoid_with(xs: &[[f64; 3]], solver: Solver) -> Result<EllipsoidFit> {
+    match solver {
+        Solver::Qr => fit_ellipsoid(xs),
+        Solver::NormalEquations => fit_ellipsoid_streaming(xs),
+        Solver::Auto => fit_ellipsoid_auto(xs),
+    }
 }
 
 /// A fitted ellipsoid `(x − x0)ᵀ S (x − x0) = 1`.
@@ -79,7 +100,9 @@ pub struct EllipsoidFit {
     pub scale: f64,
     /// Estimated reciprocal condition number of the normalised design.
     pub rcond: f64,
-    /// Rms algebraic residual `|Λe − t| / √m` in normalised coordinates.
+    /// Rms algebraic residual `|Λe − t| / √m` in normalised coordinates
+    /// (from the power sums of the streaming solver it is a difference of
+    /// O(1) terms, so its floor there is about 1e-8 rather than 1e-16).
     pub algebraic_rms: f64,
     /// Samples used.
     pub n_samples: usize,
@@ -160,8 +183,8 @@ fn idx(e: [u8; 3]) -> usize {
 
 /// All monomials of degree 1..=4 at `(x, y, z)`, in [`EXPS`] order without
 /// the constant (index 0).
-#[inline(always)]
-fn monomials(x: f64, y: f64, z: f64) -> [f64; N_MONO - 1] {
+#[cfg(test)]
+pub(crate) fn monomials(x: f64, y: f64, z: f64) -> [f64; N_MONO - 1] {
     let (xx, xy, xz, yy, yz, zz) = (x * x, x * y, x * z, y * y, y * z, z * z);
     [
         x,
@@ -271,6 +294,29 @@ pub(crate) const RHS: Poly = &[
     (-THIRD, [0, 0, 2]),
 ];
 
+/// Row `Λ_i` and `t_i` of eq. 7 at `v` in closed form ([`DESIGN`] and
+/// [`RHS`] without the polynomial bookkeeping).
+#[inline]
+pub(crate) fn design_row(v: [f64; 3]) -> ([f64; UNKNOWNS], f64) {
+    let [x, y, z] = v;
+    let (xx, yy, zz) = (x * x, y * y, z * z);
+    (
+        [
+            (xx + yy - 2.0 * zz) * THIRD,
+            (xx - 2.0 * yy + zz) * THIRD,
+            2.0 * x * y,
+            2.0 * x * z,
+            2.0 * y * z,
+            -x,
+            -y,
+            -z,
+            -1.0,
+        ],
+        -(xx + yy + zz) * THIRD,
+    )
+}
+
+#[cfg(test)]
 pub(crate) fn poly_eval(p: Poly, v: [f64; 3]) -> f64 {
     p.iter()
         .map(|(c, e)| c * v[0].powi(e[0] as i32) * v[1].powi(e[1] as i32) * v[2].powi(e[2] as i32))
@@ -330,10 +376,6 @@ impl Default for EllipsoidAccumulator {
     }
 }
 
-/// Samples summed into a local buffer before being added to the totals
-/// (keeps rounding error growth closer to pairwise summation).
-const BLOCK: usize = 512;
-
 impl EllipsoidAccumulator {
     /// An empty accumulator.
     pub fn new() -> Self {
@@ -386,12 +428,6 @@ impl EllipsoidAccumulator {
         c
     }
 
-    fn start(&mut self, x: &[f64; 3]) {
-        if self.n == 0 {
-            self.origin = *x;
-        }
-    }
-
     /// Adds one sample.
     ///
     /// # Errors
@@ -408,29 +444,78 @@ impl EllipsoidAccumulator {
     /// [`Error::NonFiniteSample`] with the index the first bad sample would
     /// have had in this accumulator.
     pub fn push_slice(&mut self, xs: &[[f64; 3]]) -> Result<()> {
-        if let Some(err) = first_non_finite(xs, self.n) {
-            return Err(err);
-        }
         let Some(first) = xs.first() else {
             return Ok(());
         };
-        self.start(first);
-        let o = self.origin;
-        for block in xs.chunks(BLOCK) {
-            let mut local = [0.0f64; N_MONO - 1];
-            for x in block {
-                let mono = monomials(x[0] - o[0], x[1] - o[1], x[2] - o[2]);
-                for (l, v) in local.iter_mut().zip(mono) {
-                    *l += v;
-                }
-            }
-            self.m[0] += block.len() as f64;
-            for (t, l) in self.m[1..].iter_mut().zip(local) {
-                *t += l;
-            }
+        let (saved_origin, saved_n) = (self.origin, self.n);
+        if self.n == 0 {
+            self.origin = *first;
+        }
+        let mut sums: kernel::Sums = [0.0; N_MONO - 1];
+        kernel::accumulate(xs, self.origin, &mut sums);
+        // A NaN or an infinity in any coordinate makes a degree-1 sum (and
+        // so the whole check) non-finite: one test instead of a second pass
+        // over the data. Only then is the culprit looked for.
+        if !sums.iter().all(|v| v.is_finite()) {
+            self.origin = saved_origin;
+            return Err(first_non_finite(xs, saved_n).unwrap_or_else(|| {
+                Error::InvalidArgument(
+                    "the samples are too large to accumulate (their fourth powers overflow); \
+                     rescale them (e.g. to gauss or tesla)"
+                        .into(),
+                )
+            }));
+        }
+        self.m[0] += xs.len() as f64;
+        for (t, v) in self.m[1..].iter_mut().zip(sums) {
+            *t += v;
         }
         self.n += xs.len();
         Ok(())
+    }
+
+    /// Accumulates a slice on every core (rayon): chunks of at least
+    /// [`PARALLEL_CHUNK`] samples are summed independently and
+    /// [merged](Self::merge) exactly. Short slices are summed on the
+    /// calling thread.
+    ///
+    /// # Errors
+    /// [`Error::NonFiniteSample`] with the index of the first bad sample in
+    /// `xs`.
+    pub fn from_slice_parallel(xs: &[[f64; 3]]) -> Result<Self> {
+        // (Short slices must not touch rayon: its first use starts the pool.)
+        let threads = if xs.len() < 2 * PARALLEL_CHUNK {
+            1
+        } else {
+            rayon::current_num_threads().max(1)
+        };
+        if threads == 1 {
+            let mut acc = Self::new();
+            acc.push_slice(xs)?;
+            return Ok(acc);
+        }
+        let chunk = xs.len().div_ceil(threads).max(PARALLEL_CHUNK);
+        use rayon::prelude::*;
+        let parts: Vec<Result<Self>> = xs
+            .par_chunks(chunk)
+            .enumerate()
+            .map(|(k, c)| {
+                let mut acc = Self::new();
+                acc.push_slice(c).map_err(|e| match e {
+                    Error::NonFiniteSample { index, value } => Error::NonFiniteSample {
+                        index: index + k * chunk,
+                        value,
+                    },
+                    other => other,
+                })?;
+                Ok(acc)
+            })
+            .collect();
+        let mut total = Self::new();
+        for part in parts {
+            total.merge(&part?);
+        }
+        Ok(total)
     }
 
     /// Adds everything `other` accumulated (exactly: its power sums are
@@ -673,12 +758,18 @@ pub(crate) fn fit_columns(
 
     let mut a = vec![0.0; m * k];
     let mut b = vec![0.0; m];
+    let inv = 1.0 / scale;
     for (i, x) in xs.iter().enumerate() {
-        let v: [f64; 3] = ((Vector3::from(*x) - mean) / scale).into();
+        let v = [
+            (x[0] - mean.x) * inv,
+            (x[1] - mean.y) * inv,
+            (x[2] - mean.z) * inv,
+        ];
+        let (row, rhs) = design_row(v);
         for (j, &c) in cols.iter().enumerate() {
-            a[j * m + i] = poly_eval(DESIGN[c], v);
+            a[j * m + i] = row[c];
         }
-        b[i] = poly_eval(RHS, v);
+        b[i] = rhs;
     }
     let sol = crate::linalg::lstsq::solve(&a, &b, m, k);
     if !(sol.rcond >= MIN_RCOND) {
@@ -697,14 +788,48 @@ pub(crate) fn fit_columns(
 }
 
 /// Fits the ellipsoid by the streaming normal equations
-/// ([`EllipsoidAccumulator`]) in one pass over the slice.
+/// ([`EllipsoidAccumulator`]) in one pass over the slice, split across
+/// every core for long slices ([`EllipsoidAccumulator::from_slice_parallel`]).
 ///
 /// # Errors
 /// As [`EllipsoidAccumulator::solve`], plus [`Error::NonFiniteSample`].
 pub fn fit_ellipsoid_streaming(xs: &[[f64; 3]]) -> Result<EllipsoidFit> {
-    let mut acc = EllipsoidAccumulator::new();
-    acc.push_slice(xs)?;
-    acc.solve()
+    EllipsoidAccumulator::from_slice_parallel(xs)?.solve()
+}
+
+/// Below this reciprocal condition number [`fit_ellipsoid_auto`] re-solves
+/// by QR: the normal equations square the condition number, so from here
+/// on they would give up more than about six of the sixteen digits.
+pub const AUTO_QR_BELOW_RCOND: f64 = 1e-3;
+
+/// Step 1 (eq. 6–8) by the fastest solver that is accurate for the data:
+/// the streaming normal equations ([`fit_ellipsoid_streaming`], parallel,
+/// no m × 9 matrix), re-solved by column-pivoted QR ([`fit_ellipsoid`])
+/// when the design's reciprocal condition number is below
+/// [`AUTO_QR_BELOW_RCOND`] (samples covering little of the ellipsoid).
+///
+/// # Examples
+/// ```
+/// use magcal_core::fit::{Solver, fit_ellipsoid, fit_ellipsoid_auto};
+/// let pts: Vec<[f64; 3]> = (0..4000).map(|i| {
+///     let (t, p) = (i as f64 * 0.61, i as f64 * 0.0031 % 3.1);
+///     [0.2 + 0.5 * t.cos() * p.sin(), -0.1 + 0.45 * t.sin() * p.sin(), 0.05 + 0.52 * p.cos()]
+/// }).collect();
+/// let fast = fit_ellipsoid_auto(&pts).unwrap();
+/// assert_eq!(fast.solver, Solver::NormalEquations);
+/// assert!((fast.offset - fit_ellipsoid(&pts).unwrap().offset).norm() < 1e-12);
+/// ```
+///
+/// # Errors
+/// As [`fit_ellipsoid`].
+pub fn fit_ellipsoid_auto(xs: &[[f64; 3]]) -> Result<EllipsoidFit> {
+    match fit_ellipsoid_streaming(xs) {
+        Ok(fit) if fit.rcond >= AUTO_QR_BELOW_RCOND => Ok(fit),
+        // Ill-conditioned, or refused as rank-deficient only because the
+        // squared condition number crossed the threshold: QR decides.
+        Ok(_) | Err(Error::RankDeficient { .. }) => fit_ellipsoid(xs),
+        Err(e) => Err(e),
+    }
 }
 
 #[cfg(test)]
@@ -726,6 +851,16 @@ mod tests {
     }
 
     #[test]
+    fn closed_form_design_row_is_the_polynomial_one() {
+        let v = [0.3, -1.2, 0.7];
+        let (row, rhs) = design_row(v);
+        for (r, p) in row.iter().zip(DESIGN) {
+            assert!((r - poly_eval(p, v)).abs() < 1e-15);
+        }
+        assert!((rhs - poly_eval(RHS, v)).abs() < 1e-15);
+    }
+
+    #[test]
     fn monomial_tables_agree() {
         let v = [1.3, -0.7, 2.1];
         let mono = monomials(v[0], v[1], v[2]);
@@ -734,6 +869,60 @@ mod tests {
             assert!((mono[n - 1] - direct).abs() < 1e-12, "{e:?}");
             assert_eq!(idx(*e), n);
         }
+    }
+
+    #[test]
+    fn parallel_accumulation_equals_serial_and_names_the_bad_sample() {
+        let c = Matrix3::new(0.5, 0.01, 0.0, 0.0, 0.45, 0.02, 0.0, 0.0, 0.52);
+        let pts = ellipsoid_points(&c, Vector3::new(0.2, -0.1, 0.05), 5 * PARALLEL_CHUNK + 17);
+        let mut serial = EllipsoidAccumulator::new();
+        serial.push_slice(&pts).unwrap();
+        let par = EllipsoidAccumulator::from_slice_parallel(&pts).unwrap();
+        assert_eq!(par.len(), pts.len());
+        let (a, b) = (serial.solve().unwrap(), par.solve().unwrap());
+        assert!((a.offset - b.offset).norm() < 1e-13);
+        assert!((a.s - b.s).norm() < 1e-12 * a.s.norm());
+        let auto = fit_ellipsoid_auto(&pts).unwrap();
+        assert_eq!(auto.solver, Solver::NormalEquations);
+        assert!((auto.offset - fit_ellipsoid(&pts).unwrap().offset).norm() < 1e-12);
+
+        let mut bad = pts.clone();
+        let at = 3 * PARALLEL_CHUNK + 5;
+        bad[at][1] = f64::NAN;
+        bad[at + 9][0] = f64::INFINITY;
+        match EllipsoidAccumulator::from_slice_parallel(&bad) {
+            Err(Error::NonFiniteSample { index, .. }) => assert_eq!(index, at),
+            other => panic!("{other:?}"),
+        }
+        // All or nothing: a refused slice leaves the accumulator as it was.
+        let mut acc = EllipsoidAccumulator::new();
+        acc.push_slice(&pts[..100]).unwrap();
+        let before = acc.clone();
+        assert!(acc.push_slice(&bad[at - 10..at + 10]).is_err());
+        assert_eq!(acc, before);
+        // Finite samples whose fourth powers overflow are refused too.
+        let mut acc = EllipsoidAccumulator::new();
+        assert!(matches!(
+            acc.push_slice(&[[0.0; 3], [1e200, 0.0, 0.0]]),
+            Err(Error::InvalidArgument(_))
+        ));
+        assert!(acc.is_empty());
+    }
+
+    #[test]
+    fn auto_falls_back_to_qr_for_a_poorly_covered_ellipsoid() {
+        // A thin cap of the sphere: the design is ill-conditioned.
+        let pts: Vec<[f64; 3]> = (0..3000)
+            .map(|i| {
+                let t = i as f64 * 2.399963229728653;
+                let z = 1.0 - 0.02 * (i as f64 + 0.5) / 3000.0;
+                let r = (1.0 - z * z).sqrt();
+                [r * t.cos(), r * t.sin(), z]
+            })
+            .collect();
+        let fit = fit_ellipsoid_auto(&pts).unwrap();
+        assert_eq!(fit.solver, Solver::Qr);
+        assert!(fit.rcond < AUTO_QR_BELOW_RCOND);
     }
 
     #[test]
@@ -754,7 +943,13 @@ mod tests {
                 fit.solver
             );
             assert!((fit.u - s_true.trace()).abs() < 1e-10 * s_true.trace());
-            assert!(fit.algebraic_rms < 1e-10);
+            // From power sums the residual is a difference of O(1) terms,
+            // so its floor is √ε ≈ 1e-8, not ε.
+            let floor = match fit.solver {
+                Solver::Qr => 1e-10,
+                Solver::NormalEquations | Solver::Auto => 1e-7,
+            };
+            assert!(fit.algebraic_rms < floor, "{}", fit.algebraic_rms);
         }
     }
 

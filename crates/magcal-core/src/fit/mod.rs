@@ -2,9 +2,11 @@
 //! design row of algorithm.md §2).
 
 pub mod ellipsoid;
+mod kernel;
 pub mod models;
 
 pub use ellipsoid::{
-    EllipsoidAccumulator, EllipsoidFit, Solver, fit_ellipsoid, fit_ellipsoid_streaming,
+    AUTO_QR_BELOW_RCOND, EllipsoidAccumulator, EllipsoidFit, PARALLEL_CHUNK, Solver, fit_ellipsoid,
+    fit_ellipsoid_auto, fit_ellipsoid_streaming, fit_ellipsoid_with,
 };
 pub use models::{EllipsoidModel, ModelFit, fit_model, select_model};
