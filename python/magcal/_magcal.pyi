@@ -35,6 +35,7 @@ __all__ = [
     "Quality",
     "Uncertainty",
     "calibrate",
+    "calibrate_files",
     "EllipsoidFit",
     "NewtonOptions",
     "NewtonResult",
@@ -210,6 +211,16 @@ def calibrate(
     bootstrap_runs: Optional[int] = None,
     functional: Optional[str] = None,
 ) -> Calibration: ...
+def calibrate_files(
+    paths: Sequence[_Path],
+    *,
+    method: str = "auto",
+    robust: Optional[bool] = None,
+    normalization: Union[str, float, None] = None,
+    bootstrap_runs: Optional[int] = None,
+    functional: Optional[str] = None,
+    errors: str = "raise",
+) -> list[Union[Calibration, BaseException]]: ...
 
 # ---------------------------------------------------------------------------
 # Building blocks
@@ -241,7 +252,7 @@ class EllipsoidFit:
     def semi_axes(self) -> _F64Array: ...
     def mean_radius(self) -> float: ...
 
-def fit_ellipsoid(x: _ArrayLike, *, solver: str = "qr") -> EllipsoidFit: ...
+def fit_ellipsoid(x: _ArrayLike, *, solver: str = "auto") -> EllipsoidFit: ...
 def cholesky_upper(s: _ArrayLike) -> _F64Array: ...
 
 @final
@@ -373,7 +384,7 @@ class PaperResult:
     @property
     def non_orthogonality(self) -> _F64Array: ...
 
-def paper_step1(mag: _ArrayLike, *, solver: str = "qr") -> Step1Result: ...
+def paper_step1(mag: _ArrayLike, *, solver: str = "auto") -> Step1Result: ...
 def paper_step2(
     mag: _ArrayLike,
     turns: _Turns,
@@ -396,7 +407,7 @@ def paper_calibrate(
     turns: _Turns,
     *,
     functional: Optional[str] = None,
-    solver: str = "qr",
+    solver: str = "auto",
     normalization: Union[str, float, None] = None,
     newton: Optional[NewtonOptions] = None,
 ) -> PaperResult: ...

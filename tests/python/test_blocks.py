@@ -22,9 +22,10 @@ def test_fit_ellipsoid_recovers_a_known_ellipsoid() -> None:
     a = np.array([[2.0, 0.3, 0.0], [0.1, 1.0, 0.2], [0.0, -0.1, 0.5]])
     c = np.array([1.0, -2.0, 3.0])
     x = fibonacci_sphere(800) @ a.T + c
-    for solver in ["qr", "normal_equations"]:
+    for solver in ["auto", "qr", "normal_equations"]:
         fit = magcal.fit_ellipsoid(x, solver=solver)
-        assert fit.solver == solver
+        # 'auto' takes the streaming normal equations on well-covered data
+        assert fit.solver == (solver if solver != "auto" else "normal_equations")
         np.testing.assert_allclose(fit.offset, c, atol=1e-9)
         np.testing.assert_allclose(fit.s, np.linalg.inv(a @ a.T), atol=1e-8)
         assert fit.u == pytest.approx(np.trace(fit.s))
@@ -38,6 +39,25 @@ def test_fit_ellipsoid_recovers_a_known_ellipsoid() -> None:
     assert repr(fit).startswith("EllipsoidFit(offset=[1.0, -2.0, 3.0]")
     with pytest.raises(ValueError, match="solver"):
         magcal.fit_ellipsoid(x, solver="svd")
+
+
+def test_fit_ellipsoid_auto_is_parallel_exact_and_falls_back_to_qr() -> None:
+    a = np.diag([0.5, 0.45, 0.52])
+    c = np.array([0.2, -0.1, 0.05])
+    # long enough to be split across threads
+    x = fibonacci_sphere(300_001) @ a.T + c
+    fit = magcal.fit_ellipsoid(x)
+    qr = magcal.fit_ellipsoid(x, solver="qr")
+    assert fit.solver == "normal_equations" and fit.n_samples == 300_001
+    np.testing.assert_allclose(fit.offset, qr.offset, atol=1e-12)
+    np.testing.assert_allclose(fit.s, qr.s, rtol=1e-10)
+    x[123_457, 2] = np.nan
+    with pytest.raises(magcal.NonFiniteError, match="123457"):
+        magcal.fit_ellipsoid(x)
+    # a thin cap of the sphere is ill-conditioned: QR decides
+    cap = fibonacci_sphere(300_000)
+    cap = cap[cap[:, 2] > 0.98]
+    assert magcal.fit_ellipsoid(cap).solver == "qr"
 
 
 def test_cholesky_upper() -> None:

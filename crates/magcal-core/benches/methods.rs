@@ -2,10 +2,14 @@
 //! `methods::calibrate`, on 1e4 and 1e6 simulated samples (the paper's
 //! three turns; the accelerometer-aided methods get the accelerometer).
 //! Uncertainty by bootstrap is switched off so that the method itself is
-//! timed.
+//! timed; `default` is what a user gets (`Method::Auto`,
+//! `Options::default()`, bootstrap included where it applies), and
+//! `paper_pipeline` is the paper's three steps alone
+//! (`methods::paper::calibrate`, no robust screening, no quality report).
 
 use criterion::{BenchmarkId, Criterion, criterion_group, criterion_main};
 use magcal_core::Method;
+use magcal_core::methods::paper::{self, PaperOptions};
 use magcal_core::methods::{Input, Options, calibrate};
 use magcal_core::simulate::{SimConfig, Simulation, simulate};
 use std::hint::black_box;
@@ -41,6 +45,14 @@ fn bench(c: &mut Criterion) {
                 b.iter(|| calibrate(m, black_box(inp), &opts).unwrap())
             });
         }
+        let full = Input::new(&s.mag).with_accel(&s.accel).with_gyro(&s.gyro);
+        group.bench_with_input(BenchmarkId::from_parameter("default"), &full, |b, inp| {
+            b.iter(|| calibrate(Method::Auto, black_box(inp), &Options::default()).unwrap())
+        });
+        let popts = PaperOptions::default();
+        group.bench_function(BenchmarkId::from_parameter("paper_pipeline"), |b| {
+            b.iter(|| paper::calibrate(black_box(&s.mag), black_box(&s.turns), &popts).unwrap())
+        });
         group.finish();
     }
 }

@@ -3,6 +3,7 @@
 //! the predicted heading error, and the typed refusals. Measured numbers
 //! are in the assertion messages.
 
+use magcal_core::methods::functional::FunctionalForm;
 use magcal_core::methods::{Input, Options, calibrate};
 use magcal_core::simulate::{SimConfig, Simulation, simulate};
 use magcal_core::{Axis, Error, Method};
@@ -158,11 +159,16 @@ fn a_few_percent_of_spikes_do_not_move_the_result() {
         let clean = simulate(&cfg(21)).unwrap();
         let mut dirty = simulate(&cfg(21)).unwrap();
         let spikes = add_spikes(&mut dirty, 0.03, 5);
-        let cal_clean = calibrate(m, &full_input(&clean), &Options::default()).unwrap();
+        // The paper's range form stalls on a kink wherever the last 1e-12
+        // of its input sends it (0.09 to 0.25 deg on this seed): the smooth
+        // variance form isolates what this test is about, the spikes.
+        let mut opts = Options::default();
+        opts.paper.form = FunctionalForm::Variance;
+        let cal_clean = calibrate(m, &full_input(&clean), &opts).unwrap();
         let e_clean = clean
             .truth
             .heading_error_deg(&cal_clean.offset, &cal_clean.matrix);
-        let cal = calibrate(m, &full_input(&dirty), &Options::default()).unwrap();
+        let cal = calibrate(m, &full_input(&dirty), &opts).unwrap();
         let e_dirty = dirty.truth.heading_error_deg(&cal.offset, &cal.matrix);
         let rejected = cal.quality.as_ref().unwrap().rejected_outliers;
         let off = (cal.offset - cal_clean.offset).norm();
@@ -182,7 +188,7 @@ fn a_few_percent_of_spikes_do_not_move_the_result() {
         }
         let plain = Options {
             robust: false,
-            ..Options::default()
+            ..opts.clone()
         };
         if let Ok(c) = calibrate(m, &full_input(&dirty), &plain) {
             let e_plain = dirty.truth.heading_error_deg(&c.offset, &c.matrix);

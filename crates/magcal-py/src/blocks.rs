@@ -3,7 +3,7 @@
 //! discrete Newton minimiser (eq. 12) for any Python callable, and the
 //! paper's three steps one at a time.
 
-use magcal_core::fit::{EllipsoidFit, Solver, fit_ellipsoid as core_fit, fit_ellipsoid_streaming};
+use magcal_core::fit::{EllipsoidFit, Solver, fit_ellipsoid_with};
 use magcal_core::geometry::{non_orthogonality as core_q, rotation_from_angles as core_r};
 use magcal_core::linalg::cholesky_upper as core_cholesky;
 use magcal_core::methods::functional::{
@@ -28,8 +28,9 @@ fn solver(name: &str) -> PyResult<Solver> {
     match name {
         "qr" => Ok(Solver::Qr),
         "normal_equations" => Ok(Solver::NormalEquations),
+        "auto" => Ok(Solver::Auto),
         other => Err(PyValueError::new_err(format!(
-            "solver '{other}' is not known: use 'qr' (column-pivoted QR) or 'normal_equations' (streaming, eq. 8)"
+            "solver '{other}' is not known: use 'auto' (normal equations, QR when ill-conditioned), 'qr' (column-pivoted QR) or 'normal_equations' (streaming, eq. 8)"
         ))),
     }
 }
@@ -38,6 +39,7 @@ fn solver_name(s: Solver) -> &'static str {
     match s {
         Solver::Qr => "qr",
         Solver::NormalEquations => "normal_equations",
+        Solver::Auto => "auto",
     }
 }
 
@@ -149,8 +151,11 @@ impl PyEllipsoidFit {
 /// Args:
 ///     x: samples, shape (N, 3), N ≥ 9 (C-contiguous float64 is read in
 ///         place; anything else is converted with one copy).
-///     solver: 'qr' (batch, column-pivoted QR; default) or
-///         'normal_equations' (streaming power sums, eq. 8).
+///     solver: 'auto' (default: the streaming normal equations on every
+///         core, re-solved by QR when the design's reciprocal condition
+///         number is below 1e-3), 'qr' (batch, column-pivoted QR) or
+///         'normal_equations' (streaming power sums, eq. 8). The fit's
+///         ``solver`` says which one produced it.
 ///
 /// Raises:
 ///     InsufficientDataError: too few samples, or samples on a line or a
@@ -161,7 +166,7 @@ impl PyEllipsoidFit {
 ///
 /// The GIL is released during the fit.
 #[pyfunction]
-#[pyo3(signature = (x, *, solver="qr"))]
+#[pyo3(signature = (x, *, solver="auto"))]
 pub fn fit_ellipsoid(
     py: Python<'_>,
     x: &Bound<'_, PyAny>,
@@ -170,12 +175,7 @@ pub fn fit_ellipsoid(
     let s = self::solver(solver)?;
     let a = f64_array(x, "x", Shape::Rows3)?;
     let rows = a.rows()?;
-    let fit = py.detach(|| {
-        guarded(|| match s {
-            Solver::Qr => core_fit(rows),
-            Solver::NormalEquations => fit_ellipsoid_streaming(rows),
-        })
-    })?;
+    let fit = py.detach(|| guarded(|| fit_ellipsoid_with(rows, s)))?;
     Ok(PyEllipsoidFit { fit })
 }
 
@@ -928,13 +928,14 @@ fn paper_options(
 ///
 /// Args:
 ///     mag: raw samples, shape (N, 3).
-///     solver: 'qr' (default) or 'normal_equations'.
+///     solver: 'auto' (default: the normal equations of eq. 8, by QR when
+///         they are ill-conditioned), 'qr' or 'normal_equations'.
 ///
 /// Raises:
 ///     As :func:`fit_ellipsoid`; DegenerateDataError if ``S`` is not
 ///     positive definite.
 #[pyfunction]
-#[pyo3(signature = (mag, *, solver="qr"))]
+#[pyo3(signature = (mag, *, solver="auto"))]
 pub fn paper_step1(py: Python<'_>, mag: &Bound<'_, PyAny>, solver: &str) -> PyResult<PyStep1> {
     let s = self::solver(solver)?;
     let a = f64_array(mag, "mag", Shape::Rows3)?;
@@ -1029,7 +1030,8 @@ pub fn paper_step3(
 ///     mag: raw samples, shape (N, 3).
 ///     turns: one label per sample ('x', 'y', 'z' or '').
 ///     functional: 'range' (default) or 'variance'.
-///     solver: 'qr' (default) or 'normal_equations'.
+///     solver: 'auto' (default: the normal equations of eq. 8, by QR when
+///         they are ill-conditioned), 'qr' or 'normal_equations'.
 ///     normalization: 'preserve_volume' (default), 'unit_field' or a field
 ///         strength.
 ///     newton: minimiser options for steps 2 and 3 (default:
@@ -1038,7 +1040,7 @@ pub fn paper_step3(
 /// Raises:
 ///     As :func:`paper_step1` and :func:`paper_step2`.
 #[pyfunction]
-#[pyo3(signature = (mag, turns, *, functional=None, solver="qr", normalization=None, newton=None))]
+#[pyo3(signature = (mag, turns, *, functional=None, solver="auto", normalization=None, newton=None))]
 pub fn paper_calibrate(
     py: Python<'_>,
     mag: &Bound<'_, PyAny>,

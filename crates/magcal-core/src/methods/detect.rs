@@ -162,7 +162,7 @@ pub fn detect_turns(
     }
 
     // Heading swept in the sphere space.
-    let s1 = step1(mag, Solver::Qr)?;
+    let s1 = step1(mag, Solver::Auto)?;
     let sweep = |axis: Axis, start: usize, end: usize| {
         let k = axis.index();
         let (a, b) = ((k + 1) % 3, (k + 2) % 3);

@@ -218,7 +218,7 @@ fn run_full(
     mag: &[[f64; 3]],
     labels: &[Option<Axis>],
 ) -> Result<(paper::Step1, Matrix3<f64>, full::Alignment)> {
-    let s1 = paper::step1(mag, Solver::Qr)?;
+    let s1 = paper::step1(mag, Solver::Auto)?;
     let (t, a) = full::correction(mag, labels, &s1)?;
     Ok((s1, t, a))
 }

@@ -18,10 +18,10 @@ use nalgebra::{Const, Matrix3, SVector, Vector3};
 
 use crate::calibration::{Calibration, Method, ParamValue, StepReport};
 use crate::error::{Error, Result};
-use crate::fit::{EllipsoidFit, Solver, fit_ellipsoid, fit_ellipsoid_streaming};
+use crate::fit::{EllipsoidFit, Solver, fit_ellipsoid_with};
 use crate::geometry::{Axis, Q_NAMES, non_orthogonality, rotation_from_angles};
 use crate::linalg::cholesky_upper;
-use crate::methods::functional::{FunctionalForm, TurnSamples, functional};
+use crate::methods::functional::{FunctionalEvaluator, FunctionalForm, TurnSamples, functional};
 use crate::optimize::{Abort, NewtonOptions, Objective, Report, minimize};
 
 /// The overall scale of the output `x_c` (heading does not depend on it).
@@ -55,7 +55,8 @@ pub struct PaperOptions {
     pub newton: NewtonOptions,
     /// Output scale.
     pub normalization: Normalization,
-    /// Ellipsoid solver for step 1.
+    /// Ellipsoid solver for step 1 (default [`Solver::Auto`]: the normal
+    /// equations of eq. 8, by QR when they are ill-conditioned).
     pub solver: Solver,
 }
 
@@ -70,7 +71,7 @@ impl Default for PaperOptions {
                 ..NewtonOptions::default()
             },
             normalization: Normalization::PreserveVolume,
-            solver: Solver::Qr,
+            solver: Solver::Auto,
         }
     }
 }
@@ -111,10 +112,7 @@ pub struct Step1 {
 /// assert!((s1.diag_u.y / s1.diag_u.x - 2.0).abs() < 1e-9);
 /// ```
 pub fn step1(samples: &[[f64; 3]], solver: Solver) -> Result<Step1> {
-    let fit = match solver {
-        Solver::Qr => fit_ellipsoid(samples)?,
-        Solver::NormalEquations => fit_ellipsoid_streaming(samples)?,
-    };
+    let fit = fit_ellipsoid_with(samples, solver)?;
     let u = cholesky_upper(&fit.s)?;
     let diag_u = u.diagonal();
     let scale_factors = diag_u / diag_u.min();
@@ -140,18 +138,13 @@ pub struct AngleStep<const N: usize> {
 }
 
 struct StepObjective<'a, F: Fn(&[f64]) -> Matrix3<f64>> {
-    turns: &'a TurnSamples,
-    form: FunctionalForm,
+    j: FunctionalEvaluator<'a>,
     matrix: F,
 }
 
 impl<const N: usize, F: Fn(&[f64]) -> Matrix3<f64>> Objective<Const<N>> for StepObjective<'_, F> {
     fn value(&mut self, p: &SVector<f64, N>) -> std::result::Result<f64, Abort> {
-        Ok(functional(
-            &(self.matrix)(p.as_slice()),
-            self.turns,
-            self.form,
-        ))
+        Ok(self.j.value(&(self.matrix)(p.as_slice())))
     }
 }
 
@@ -162,8 +155,7 @@ fn newton_step<const N: usize>(
     matrix: impl Fn(&[f64]) -> Matrix3<f64>,
 ) -> Result<AngleStep<N>> {
     let mut obj = StepObjective {
-        turns,
-        form: opts.form,
+        j: FunctionalEvaluator::new(turns, opts.form),
         matrix,
     };
     let report = minimize(&mut obj, SVector::<f64, N>::zeros(), &opts.newton);
