@@ -42,16 +42,25 @@ pub const STATUS_HAS_GYRO: u16 = 1 << 9;
 /// The CRC of every header and record: CRC-32/ISO-HDLC (polynomial
 /// 0x04C11DB7 reflected, init and xor-out 0xFFFFFFFF; the CRC of zlib,
 /// PNG and Ethernet; check value 0xCBF43926 for `"123456789"`).
+///
+/// This is the reference definition (the `crc` crate's byte-wise table);
+/// the reader and the writer use [`crc32`], which computes the same value
+/// an order of magnitude faster.
 pub const CRC32: crc::Crc<u32> = crc::Crc::<u32>::new(&crc::CRC_32_ISO_HDLC);
 
-/// CRC-32/ISO-HDLC of `bytes`.
+/// CRC-32/ISO-HDLC of `bytes`: the same value as [`CRC32`]`.checksum(bytes)`
+/// (and Python's `zlib.crc32`), computed by `crc32fast` (PCLMULQDQ or
+/// slice-by-16, chosen at run time: several GB/s on records of 52 bytes).
 ///
 /// # Examples
 /// ```
-/// assert_eq!(magcal_cli::logfile::crc32(b"123456789"), 0xCBF4_3926);
+/// use magcal_cli::logfile::{CRC32, crc32};
+/// assert_eq!(crc32(b"123456789"), 0xCBF4_3926);
+/// assert_eq!(crc32(b"log.bin"), CRC32.checksum(b"log.bin"));
 /// ```
+#[inline]
 pub fn crc32(bytes: &[u8]) -> u32 {
-    CRC32.checksum(bytes)
+    crc32fast::hash(bytes)
 }
 
 /// Whether `prefix` (the first bytes of a file) starts like a `log.bin`.
@@ -338,11 +347,30 @@ impl Record {
                 out.extend_from_slice(&r.seq.to_le_bytes());
                 out.extend_from_slice(&r.t_ns.to_le_bytes());
                 let w = &r.words;
-                let mut words = vec![r.status, w.sys_e_flag, w.diag_sts, w.seq_cnt, w.temp_out];
-                words.extend(w.magn);
-                for p in w.gyro.iter().chain(&w.accel) {
-                    words.extend(p);
-                }
+                let [g0, g1, g2] = w.gyro;
+                let [a0, a1, a2] = w.accel;
+                let words: [u16; 20] = [
+                    r.status,
+                    w.sys_e_flag,
+                    w.diag_sts,
+                    w.seq_cnt,
+                    w.temp_out,
+                    w.magn[0],
+                    w.magn[1],
+                    w.magn[2],
+                    g0[0],
+                    g0[1],
+                    g1[0],
+                    g1[1],
+                    g2[0],
+                    g2[1],
+                    a0[0],
+                    a0[1],
+                    a1[0],
+                    a1[1],
+                    a2[0],
+                    a2[1],
+                ];
                 for v in words {
                     out.extend_from_slice(&v.to_le_bytes());
                 }
@@ -375,50 +403,74 @@ impl Record {
     }
 
     /// Decodes a record of `layout` from `b` (at least the layout's length;
-    /// the CRC has been checked by the caller).
+    /// the CRC has been checked by the caller). `None` for an unknown
+    /// layout or a `b` too short for it.
+    #[inline]
     pub(crate) fn decode(layout: u16, b: &[u8]) -> Option<Record> {
-        let u16_at = |o: usize| Some(u16::from_le_bytes(b.get(o..o + 2)?.try_into().ok()?));
-        let u32_at = |o: usize| Some(u32::from_le_bytes(b.get(o..o + 4)?.try_into().ok()?));
-        let u64_at = |o: usize| Some(u64::from_le_bytes(b.get(o..o + 8)?.try_into().ok()?));
-        let f64_at = |o: usize| Some(f64::from_le_bytes(b.get(o..o + 8)?.try_into().ok()?));
         match layout {
             LAYOUT_ADIS16480 => {
-                let mut w = [0u16; 20];
-                for (k, v) in w.iter_mut().enumerate() {
-                    *v = u16_at(12 + 2 * k)?;
-                }
-                Some(Record::Adis(AdisRecord {
-                    seq: u32_at(0)?,
-                    t_ns: u64_at(4)?,
-                    status: w[0],
-                    words: SampleWords {
-                        sys_e_flag: w[1],
-                        diag_sts: w[2],
-                        seq_cnt: w[3],
-                        temp_out: w[4],
-                        magn: [w[5], w[6], w[7]],
-                        gyro: [[w[8], w[9]], [w[10], w[11]], [w[12], w[13]]],
-                        accel: [[w[14], w[15]], [w[16], w[17]], [w[18], w[19]]],
-                    },
-                }))
+                let b: &[u8; RECORD_LEN_ADIS16480] =
+                    b.get(..RECORD_LEN_ADIS16480)?.try_into().ok()?;
+                Some(Record::Adis(decode_adis(b)))
             }
             LAYOUT_LINES => {
-                let status = u16_at(12)?;
-                let mut v = [0f64; 9];
-                for (k, x) in v.iter_mut().enumerate() {
-                    *x = f64_at(16 + 8 * k)?;
-                }
-                Some(Record::Lines(LinesRecord {
-                    seq: u32_at(0)?,
-                    t_ns: u64_at(4)?,
-                    status: status & !(STATUS_HAS_ACCEL | STATUS_HAS_GYRO),
-                    mag: [v[0], v[1], v[2]],
-                    accel: (status & STATUS_HAS_ACCEL != 0).then_some([v[3], v[4], v[5]]),
-                    gyro: (status & STATUS_HAS_GYRO != 0).then_some([v[6], v[7], v[8]]),
-                }))
+                let b: &[u8; RECORD_LEN_LINES] = b.get(..RECORD_LEN_LINES)?.try_into().ok()?;
+                Some(Record::Lines(decode_lines(b)))
             }
             _ => None,
         }
+    }
+}
+
+/// The little-endian `u16` at `o` of a fixed-size record (the offsets are
+/// constants, so the bounds checks vanish).
+#[inline(always)]
+fn u16_at<const N: usize>(b: &[u8; N], o: usize) -> u16 {
+    u16::from_le_bytes([b[o], b[o + 1]])
+}
+
+#[inline(always)]
+fn u32_at<const N: usize>(b: &[u8; N], o: usize) -> u32 {
+    u32::from_le_bytes([b[o], b[o + 1], b[o + 2], b[o + 3]])
+}
+
+#[inline(always)]
+fn u64_at<const N: usize>(b: &[u8; N], o: usize) -> u64 {
+    let mut a = [0u8; 8];
+    a.copy_from_slice(&b[o..o + 8]);
+    u64::from_le_bytes(a)
+}
+
+#[inline]
+fn decode_adis(b: &[u8; RECORD_LEN_ADIS16480]) -> AdisRecord {
+    let w = |k: usize| u16_at(b, 12 + 2 * k);
+    AdisRecord {
+        seq: u32_at(b, 0),
+        t_ns: u64_at(b, 4),
+        status: w(0),
+        words: SampleWords {
+            sys_e_flag: w(1),
+            diag_sts: w(2),
+            seq_cnt: w(3),
+            temp_out: w(4),
+            magn: [w(5), w(6), w(7)],
+            gyro: [[w(8), w(9)], [w(10), w(11)], [w(12), w(13)]],
+            accel: [[w(14), w(15)], [w(16), w(17)], [w(18), w(19)]],
+        },
+    }
+}
+
+#[inline]
+fn decode_lines(b: &[u8; RECORD_LEN_LINES]) -> LinesRecord {
+    let status = u16_at(b, 12);
+    let v = |k: usize| f64::from_bits(u64_at(b, 16 + 8 * k));
+    LinesRecord {
+        seq: u32_at(b, 0),
+        t_ns: u64_at(b, 4),
+        status: status & !(STATUS_HAS_ACCEL | STATUS_HAS_GYRO),
+        mag: [v(0), v(1), v(2)],
+        accel: (status & STATUS_HAS_ACCEL != 0).then(|| [v(3), v(4), v(5)]),
+        gyro: (status & STATUS_HAS_GYRO != 0).then(|| [v(6), v(7), v(8)]),
     }
 }
 
@@ -471,6 +523,19 @@ mod tests {
         l.encode_into(&mut b);
         assert_eq!(Record::decode(LAYOUT_LINES, &b), Some(l));
         assert_eq!(Record::decode(9, &b), None);
+    }
+
+    proptest::proptest! {
+        /// The fast CRC is the reference CRC, for every length and
+        /// alignment.
+        #[test]
+        fn fast_crc_is_the_reference_crc(
+            bytes in proptest::collection::vec(proptest::prelude::any::<u8>(), 0..600),
+            skip in 0usize..16,
+        ) {
+            let b = &bytes[skip.min(bytes.len())..];
+            proptest::prop_assert_eq!(crc32(b), CRC32.checksum(b));
+        }
     }
 
     #[test]

@@ -26,5 +26,5 @@ pub use format::{
     MAGIC, MAX_HEADER_LEN, MAX_RECORD_LEN, RECORD_LEN_ADIS16480, RECORD_LEN_LINES, Record,
     STATUS_RESYNC, VERSION_MAJOR, VERSION_MINOR, crc32, is_log,
 };
-pub use reader::{LogError, LogReader, ReadStats};
+pub use reader::{LogError, LogReader, READ_CHUNK, ReadStats};
 pub use writer::{CappedWriter, Durable, FLUSH_INTERVAL, LogWriter, WriteError};

@@ -5,7 +5,8 @@ use std::io::{self, Read};
 use serde_json::Value;
 
 use super::format::{
-    HEADER_FIXED_LEN, Header, MAGIC, MAX_HEADER_LEN, MAX_RECORD_LEN, Record, VERSION_MAJOR, crc32,
+    HEADER_FIXED_LEN, Header, MAGIC, MAX_HEADER_LEN, MAX_RECORD_LEN, Record, STATUS_RESYNC,
+    VERSION_MAJOR, crc32,
 };
 
 /// Why a file cannot be read at all (damage to individual records is
@@ -166,12 +167,24 @@ fn parse_header(b: &[u8]) -> Result<Header, LogError> {
     })
 }
 
+/// Bytes the reader asks its input for at once (rounded up to a whole
+/// number of records): large reads, so that a `File` costs one system
+/// call per ~64 KiB and a slice one `memcpy`, and a buffer small enough to
+/// stay in the L2 cache while its records are checked and decoded.
+pub const READ_CHUNK: usize = 64 * 1024;
+
 /// Streams the records of a `log.bin` in constant memory.
 ///
 /// The iterator yields valid records only; a record whose CRC fails is
 /// skipped and counted, an incomplete last record ends the stream and is
 /// reported in [`ReadStats::truncated_bytes`]. A read error ends the
 /// stream and is kept in [`LogReader::error`]. No input makes it panic.
+///
+/// The input is read in large blocks ([`READ_CHUNK`] bytes, into one
+/// buffer allocated by [`LogReader::new`]) and each record is checked and
+/// decoded in place: no allocation per record, and no need to wrap a
+/// `File` in a `BufReader`. A record is returned as soon as it has arrived
+/// whole: a pipe is streamed without waiting for a full block.
 ///
 /// # Examples
 /// ```
@@ -182,7 +195,14 @@ fn parse_header(b: &[u8]) -> Result<Header, LogError> {
 pub struct LogReader<R> {
     input: R,
     header: Header,
+    /// The block buffer (its length is its capacity, fixed at creation).
     buf: Vec<u8>,
+    /// Start of the bytes not yet parsed in `buf`.
+    pos: usize,
+    /// End of the bytes read into `buf`.
+    end: usize,
+    /// `header.record_len`, as a `usize`.
+    record_len: usize,
     stats: ReadStats,
     next_seq: Option<u32>,
     done: bool,
@@ -240,7 +260,10 @@ impl<R: Read> LogReader<R> {
         }
         Ok(LogReader {
             input,
-            buf: vec![0u8; rl],
+            buf: vec![0u8; READ_CHUNK.div_ceil(rl) * rl],
+            pos: 0,
+            end: 0,
+            record_len: rl,
             header,
             stats: ReadStats::default(),
             next_seq: None,
@@ -268,46 +291,100 @@ impl<R: Read> LogReader<R> {
     pub fn take_error(&mut self) -> Option<io::Error> {
         self.error.take()
     }
+
+    /// Makes sure `buf[pos..end]` holds at least one whole record, reading
+    /// from the input as needed; `false` at the end of the stream (the
+    /// input ended, with the partial record counted as truncation, or a
+    /// read failed).
+    #[inline]
+    fn fill(&mut self) -> bool {
+        let rl = self.record_len;
+        if self.end - self.pos >= rl {
+            return true;
+        }
+        if self.done {
+            return false;
+        }
+        self.refill()
+    }
+
+    #[cold]
+    fn refill(&mut self) -> bool {
+        let rl = self.record_len;
+        // Move the partial record (fewer than `rl` bytes) to the front.
+        self.buf.copy_within(self.pos..self.end, 0);
+        self.end -= self.pos;
+        self.pos = 0;
+        while self.end < rl {
+            match self.input.read(&mut self.buf[self.end..]) {
+                Ok(0) => {
+                    self.stats.truncated_bytes = self.end;
+                    self.done = true;
+                    return false;
+                }
+                Ok(n) => self.end += n.min(self.buf.len() - self.end),
+                Err(e) if e.kind() == io::ErrorKind::Interrupted => {}
+                Err(e) => {
+                    self.error = Some(e);
+                    self.done = true;
+                    return false;
+                }
+            }
+        }
+        true
+    }
+}
+
+/// Checks one record's CRC, decodes it and counts it: `None` (and one more
+/// corrupt record) when the CRC does not match.
+#[inline(always)]
+fn check_and_decode(
+    layout: u16,
+    bytes: &[u8],
+    stats: &mut ReadStats,
+    next_seq: &mut Option<u32>,
+) -> Option<Record> {
+    let n = bytes.len();
+    let (data, crc) = bytes.split_at(n - 4);
+    if crc32(data) != le32(crc, 0) {
+        stats.corrupt += 1;
+        return None;
+    }
+    let Some(rec) = Record::decode(layout, bytes) else {
+        stats.corrupt += 1;
+        return None;
+    };
+    let seq = rec.seq();
+    if let Some(expect) = *next_seq
+        && seq != expect
+    {
+        stats.sequence_gaps += 1;
+    }
+    *next_seq = Some(seq.wrapping_add(1));
+    if rec.status() & STATUS_RESYNC != 0 {
+        stats.resyncs += 1;
+    }
+    stats.records += 1;
+    Some(rec)
 }
 
 impl<R: Read> Iterator for LogReader<R> {
     type Item = Record;
 
+    #[inline]
     fn next(&mut self) -> Option<Record> {
-        while !self.done {
-            let got = match read_full(&mut self.input, &mut self.buf) {
-                Ok(n) => n,
-                Err(e) => {
-                    self.error = Some(e);
-                    self.done = true;
-                    return None;
-                }
-            };
-            if got < self.buf.len() {
-                self.stats.truncated_bytes = got;
-                self.done = true;
-                return None;
+        while self.fill() {
+            let start = self.pos;
+            self.pos += self.record_len;
+            let bytes = &self.buf[start..self.pos];
+            if let Some(rec) = check_and_decode(
+                self.header.layout,
+                bytes,
+                &mut self.stats,
+                &mut self.next_seq,
+            ) {
+                return Some(rec);
             }
-            let n = self.buf.len();
-            if crc32(&self.buf[..n - 4]) != le32(&self.buf, n - 4) {
-                self.stats.corrupt += 1;
-                continue;
-            }
-            let Some(rec) = Record::decode(self.header.layout, &self.buf) else {
-                self.stats.corrupt += 1;
-                continue;
-            };
-            if let Some(expect) = self.next_seq
-                && rec.seq() != expect
-            {
-                self.stats.sequence_gaps += 1;
-            }
-            self.next_seq = Some(rec.seq().wrapping_add(1));
-            if rec.status() & super::format::STATUS_RESYNC != 0 {
-                self.stats.resyncs += 1;
-            }
-            self.stats.records += 1;
-            return Some(rec);
         }
         None
     }
@@ -410,7 +487,7 @@ mod tests {
     }
 
     /// Streams in constant memory: a reader over an endless generator
-    /// holds one record buffer whatever it reads.
+    /// holds one block buffer whatever it reads.
     #[test]
     fn streams_without_growing() {
         struct Endless {
@@ -447,8 +524,100 @@ mod tests {
         assert_eq!(r.stats().sequence_gaps, 199_999); // all seq 0
     }
 
+    /// A reader that hands out its bytes in the given read sizes (cycled),
+    /// then fails with `fail` if set instead of reporting the end.
+    struct Chunked<'a> {
+        bytes: &'a [u8],
+        sizes: Vec<usize>,
+        k: usize,
+        fail: Option<io::ErrorKind>,
+    }
+    impl Read for Chunked<'_> {
+        fn read(&mut self, buf: &mut [u8]) -> io::Result<usize> {
+            if self.bytes.is_empty() {
+                return match self.fail {
+                    Some(kind) => Err(kind.into()),
+                    None => Ok(0),
+                };
+            }
+            let size = self.sizes[self.k % self.sizes.len()];
+            self.k += 1;
+            if size == 0 {
+                return Err(io::ErrorKind::Interrupted.into());
+            }
+            let n = size.min(buf.len()).min(self.bytes.len());
+            buf[..n].copy_from_slice(&self.bytes[..n]);
+            self.bytes = &self.bytes[n..];
+            Ok(n)
+        }
+    }
+
+    /// Records spanning several blocks come out whole, and the counts are
+    /// those of a record-by-record read.
+    #[test]
+    fn records_across_block_boundaries() {
+        let n = (3 * READ_CHUNK / RECORD_LEN_ADIS16480 + 7) as u32;
+        let mut b = sample_file(n);
+        let hl = b.len() - n as usize * RECORD_LEN_ADIS16480;
+        // damage the record that straddles the first block boundary
+        let k = READ_CHUNK.div_ceil(RECORD_LEN_ADIS16480);
+        b[hl + k * RECORD_LEN_ADIS16480 - 1] ^= 1;
+        b.truncate(b.len() - 3);
+        let mut r = LogReader::new(b.as_slice()).unwrap();
+        let seqs: Vec<u32> = r.by_ref().map(|r| r.seq()).collect();
+        let expect: Vec<u32> = (0..n - 1).filter(|&s| s as usize != k - 1).collect();
+        assert_eq!(seqs, expect);
+        let s = r.stats();
+        assert_eq!((s.corrupt, s.sequence_gaps), (1, 1));
+        assert_eq!(s.truncated_bytes, RECORD_LEN_ADIS16480 - 3);
+        assert!(r.error().is_none());
+    }
+
+    /// A read error keeps every record completed before it, ends the
+    /// stream, and is not mistaken for truncation.
+    #[test]
+    fn read_error_ends_the_stream_after_the_complete_records() {
+        let b = sample_file(10);
+        let cut = b.len() - 3 * RECORD_LEN_ADIS16480 - 5;
+        let src = Chunked {
+            bytes: &b[..cut],
+            sizes: vec![100, 0, 7],
+            k: 0,
+            fail: Some(io::ErrorKind::ConnectionReset),
+        };
+        let mut r = LogReader::new(src).unwrap();
+        assert_eq!(r.by_ref().count(), 6);
+        assert_eq!(r.next(), None);
+        assert_eq!(r.stats().truncated_bytes, 0);
+        let e = r.take_error().expect("the read error is kept");
+        assert_eq!(e.kind(), io::ErrorKind::ConnectionReset);
+    }
+
     proptest! {
         #![proptest_config(ProptestConfig::with_cases(256))]
+
+        /// Any pattern of short and interrupted reads gives the records
+        /// and counts of reading the same bytes from a slice.
+        #[test]
+        fn short_reads_read_like_a_slice(
+            sizes in proptest::collection::vec(0usize..200, 1..8),
+            cut in 0usize..1200,
+            flip in 0usize..1200,
+        ) {
+            prop_assume!(sizes.iter().any(|&s| s > 0));
+            let mut b = sample_file(15);
+            let hl = b.len() - 15 * RECORD_LEN_ADIS16480;
+            let flip = hl + flip % (b.len() - hl);
+            b[flip] ^= 0x10;
+            b.truncate(b.len() - cut.min(b.len() - hl));
+            let mut whole = LogReader::new(b.as_slice()).unwrap();
+            let want: Vec<Record> = whole.by_ref().collect();
+            let src = Chunked { bytes: &b, sizes, k: 0, fail: None };
+            let mut r = LogReader::new(src).unwrap();
+            let got: Vec<Record> = r.by_ref().collect();
+            prop_assert_eq!(got, want);
+            prop_assert_eq!(r.stats(), whole.stats());
+        }
 
         /// Random bytes never panic the reader.
         #[test]
