@@ -55,6 +55,7 @@ from ._magcal import (
     Uncertainty,
     __version__,
     calibrate,
+    calibrate_files,
     cholesky_upper,
     discrete_newton,
     fit_ellipsoid,
@@ -67,6 +68,7 @@ from ._magcal import (
 __all__ = [
     # calibrating
     "calibrate",
+    "calibrate_files",
     "Calibration",
     "Step",
     "Quality",

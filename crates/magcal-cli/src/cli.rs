@@ -123,9 +123,10 @@ impl FunctionalArg {
 #[derive(Debug, Args)]
 pub struct CalibrateArgs {
     /// The log to calibrate: a log.bin from `magcal capture` or a CSV with
-    /// a header row (the format is detected from the first bytes).
-    #[arg(value_name = "FILE")]
-    pub file: PathBuf,
+    /// a header row (the format is detected from the first bytes). Several
+    /// files are a batch, calibrated in parallel on every core.
+    #[arg(value_name = "FILE", required = true, num_args = 1..)]
+    pub files: Vec<PathBuf>,
 
     /// Calibration method: auto (default: the best the data support),
     /// paper, full, mle, accel, sphere, diag or sym (docs/methods.md).
@@ -352,7 +353,8 @@ pub struct SimulateArgs {
     #[arg(long)]
     pub seed: u64,
 
-    /// Where to write the CSV ('-' for stdout).
+    /// Where to write the CSV (`-` for stdout), or a log.bin (ADIS16480
+    /// layout, as `magcal capture` writes) when the name ends in `.bin`.
     #[arg(long, value_name = "FILE.csv")]
     pub out: PathBuf,
 
@@ -372,6 +374,12 @@ pub struct SimulateArgs {
     /// Samples in each of the three turns [default: 720].
     #[arg(long, value_name = "N")]
     pub samples_per_turn: Option<usize>,
+
+    /// Sample rate, Hz (default 100). With --samples-per-turn it sets how
+    /// long each turn takes (and so the gyro rate): an hour of 2460 Hz is
+    /// `--rate 2460 --samples-per-turn 2952000`.
+    #[arg(long, value_name = "HZ")]
+    pub rate: Option<f64>,
 }
 
 #[cfg(test)]

@@ -5,10 +5,11 @@
 
 use std::fs;
 use std::io::{self, Write};
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 use anyhow::{Context as _, Result};
 use magcal_core::methods::{Options, calibrate as core_calibrate};
+use magcal_core::reduce::DEFAULT_MAX_BLOCKS;
 use magcal_core::simulate::{Distortion, EarthField, SimConfig, Simulation, Truth, simulate};
 use nalgebra::Vector3;
 
@@ -16,7 +17,8 @@ use crate::cli::{CalibrateArgs, SimulateArgs};
 use crate::csv_input::{self, InputError};
 use crate::device::correction::{RegisterError, device_correction};
 use crate::json::{
-    AdisDoc, CalibrationDoc, FieldDoc, ModelDoc, TRUTH_SCHEMA, TruthCheck, TruthDoc,
+    AdisDoc, CalibrationDoc, FieldDoc, ModelDoc, ReductionDoc, TRUTH_SCHEMA, TruthCheck, TruthDoc,
+    to_pretty,
 };
 use crate::log_input;
 use crate::report::{self, Context};
@@ -147,6 +149,7 @@ fn read_truth(path: &Path) -> Result<Truth> {
 struct Loaded {
     samples: csv_input::Samples,
     log: Option<String>,
+    reduction: Option<(ReductionDoc, String)>,
 }
 
 fn load(path: &Path) -> Result<Loaded> {
@@ -155,38 +158,56 @@ fn load(path: &Path) -> Result<Loaded> {
         source,
     });
     if is_log.with_context(|| format!("reading {}", path.display()))? {
-        let l =
-            log_input::read_path(path).with_context(|| format!("reading {}", path.display()))?;
+        // Streamed: a long log is condensed into block means on the way in
+        // (magcal_core::reduce), so memory stays bounded.
+        let l = log_input::read_path_reduced(path, DEFAULT_MAX_BLOCKS)
+            .with_context(|| format!("reading {}", path.display()))?;
         let log = Some(l.summary());
+        let reduction = l.reduction_warning().map(|w| {
+            let doc = ReductionDoc {
+                records: l.records,
+                block: l.block,
+                blocks: l.samples.len(),
+            };
+            (doc, w)
+        });
         Ok(Loaded {
             samples: l.samples,
             log,
+            reduction,
         })
     } else {
         let samples =
             csv_input::read_path(path).with_context(|| format!("reading {}", path.display()))?;
-        Ok(Loaded { samples, log: None })
+        Ok(Loaded {
+            samples,
+            log: None,
+            reduction: None,
+        })
     }
 }
 
-/// `magcal calibrate`: read the log (log.bin or CSV), calibrate, print the
-/// report (stdout, or stderr when the JSON goes to stdout) and write the
-/// JSON if asked.
-///
-/// # Errors
-/// Unreadable or malformed input, data that cannot be calibrated, a
-/// correction that does not fit the registers (`--registers`), a failed
-/// write.
-pub fn calibrate(args: &CalibrateArgs) -> Result<()> {
-    let path = &args.file;
-    // Read the truth first: a wrong path should not cost a calibration.
-    let truth = args.truth.as_deref().map(read_truth).transpose()?;
-    let Loaded { samples, log } = load(path)?;
+/// One input's calibration: the report text and the JSON document.
+struct Outcome {
+    text: String,
+    doc: CalibrationDoc,
+}
+
+fn calibrate_file(path: &Path, args: &CalibrateArgs, truth: Option<&Truth>) -> Result<Outcome> {
+    let Loaded {
+        samples,
+        log,
+        reduction,
+    } = load(path)?;
 
     let mut opts = Options::default();
     opts.paper.form = args.functional.form();
-    let cal = core_calibrate(args.method.method(), &samples.input(), &opts)
+    let mut cal = core_calibrate(args.method.method(), &samples.input(), &opts)
         .with_context(|| format!("cannot calibrate {}", path.display()))?;
+    let reduction = reduction.map(|(doc, warning)| {
+        cal.warnings.push(warning);
+        doc
+    });
 
     let adis = if args.registers {
         let mean = mean_magnitude(&cal, &samples.mag);
@@ -204,9 +225,7 @@ pub fn calibrate(args: &CalibrateArgs) -> Result<()> {
         None
     };
 
-    let check = truth
-        .as_ref()
-        .map(|t| truth_check(t, &cal.offset, &cal.matrix));
+    let check = truth.map(|t| truth_check(t, &cal.offset, &cal.matrix));
     let ctx = Context {
         source: Some(path.display().to_string()),
         functional: Some(args.functional.form().as_str().to_string()),
@@ -219,22 +238,91 @@ pub fn calibrate(args: &CalibrateArgs) -> Result<()> {
     let mut doc = CalibrationDoc::from_calibration(&cal);
     doc.truth = check;
     doc.adis16480 = adis.as_ref().map(AdisDoc::from_correction);
+    doc.reduction = reduction;
     if let Some(p) = &args.plot {
         crate::plot::calibration_figure_svg(&samples.mag, &doc, samples.turns.as_deref(), p)
             .with_context(|| format!("cannot draw {}", p.display()))?;
     }
+    Ok(Outcome { text, doc })
+}
 
-    match &args.json {
+/// `magcal calibrate`: read the log (log.bin or CSV), calibrate, print the
+/// report (stdout, or stderr when the JSON goes to stdout) and write the
+/// JSON if asked.
+///
+/// Several files are calibrated in parallel on every core (a batch): the
+/// reports are printed in the order given, and the JSON is an array with
+/// one document per file (`source` names it; a file that failed has
+/// `source` and `error` only). One failed file does not stop the others;
+/// the exit code is then that of the first failure.
+///
+/// # Errors
+/// Unreadable or malformed input, data that cannot be calibrated, a
+/// correction that does not fit the registers (`--registers`), a failed
+/// write.
+pub fn calibrate(args: &CalibrateArgs) -> Result<()> {
+    // Read the truth first: a wrong path should not cost a calibration.
+    let truth = args.truth.as_deref().map(read_truth).transpose()?;
+    if let [path] = args.files.as_slice() {
+        let Outcome { text, doc } = calibrate_file(path, args, truth.as_ref())?;
+        return emit(&args.json, text.as_bytes(), doc.to_json_pretty().as_bytes());
+    }
+    anyhow::ensure!(
+        args.plot.is_none() && args.truth.is_none(),
+        "--plot and --truth take one input file; calibrate the files one at a time to use them"
+    );
+    use rayon::prelude::*;
+    let outcomes: Vec<Result<Outcome>> = args
+        .files
+        .par_iter()
+        .map(|p| calibrate_file(p, args, None))
+        .collect();
+    let mut text = String::new();
+    let mut docs = Vec::new();
+    let mut first_err = None;
+    for (path, outcome) in args.files.iter().zip(outcomes) {
+        let name = path.display().to_string();
+        text.push_str(&format!("==> {name} <==\n"));
+        match outcome {
+            Ok(Outcome { text: t, mut doc }) => {
+                text.push_str(&t);
+                doc.source = Some(name);
+                docs.push(serde_json::to_value(&doc)?);
+            }
+            Err(e) => {
+                text.push_str(&format!("magcal: {e:#}\n"));
+                docs.push(serde_json::json!({ "source": name, "error": format!("{e:#}") }));
+                first_err.get_or_insert(e);
+            }
+        }
+        text.push('\n');
+    }
+    let json = to_pretty(&serde_json::Value::Array(docs.clone()));
+    emit(&args.json, text.as_bytes(), json.as_bytes())?;
+    match first_err {
+        Some(e) => Err(e.context(format!(
+            "{} of {} files could not be calibrated",
+            docs.iter().filter(|d| d.get("error").is_some()).count(),
+            docs.len()
+        ))),
+        None => Ok(()),
+    }
+}
+
+/// Prints the report and writes the JSON where `--json` says.
+fn emit(json: &Option<PathBuf>, text: &[u8], doc: &[u8]) -> Result<()> {
+    match json {
         Some(p) if is_stdout(p) => {
-            write_stdout(doc.to_json_pretty().as_bytes())?;
-            eprint!("{text}");
+            write_stdout(doc)?;
+            io::stderr()
+                .write_all(text)
+                .context("cannot write to stderr")?;
         }
         Some(p) => {
-            fs::write(p, doc.to_json_pretty())
-                .with_context(|| format!("cannot write {}", p.display()))?;
-            write_stdout(text.as_bytes())?;
+            fs::write(p, doc).with_context(|| format!("cannot write {}", p.display()))?;
+            write_stdout(text)?;
         }
-        None => write_stdout(text.as_bytes())?,
+        None => write_stdout(text)?,
     }
     Ok(())
 }
@@ -282,6 +370,13 @@ pub fn sim_config(args: &SimulateArgs) -> Result<SimConfig> {
             t.samples = n;
         }
     }
+    if let Some(r) = args.rate {
+        anyhow::ensure!(
+            r.is_finite() && r > 0.0,
+            "--rate must be a positive number (Hz), got {r}"
+        );
+        cfg.rate_hz = r;
+    }
     Ok(cfg)
 }
 
@@ -297,6 +392,9 @@ pub fn regenerate_command(args: &SimulateArgs) -> String {
     }
     if let Some(n) = args.samples_per_turn {
         cmd.push_str(&format!(" --samples-per-turn {n}"));
+    }
+    if let Some(r) = args.rate {
+        cmd.push_str(&format!(" --rate {r}"));
     }
     cmd.push_str(" --out FILE.csv");
     cmd
@@ -366,7 +464,12 @@ pub fn simulate_cmd(args: &SimulateArgs) -> Result<()> {
     let cfg = sim_config(args)?;
     let sim = simulate(&cfg).context("cannot simulate")?;
     let comments = sim_comments(args, &cfg, &sim);
-    if is_stdout(&args.out) {
+    if args.out.extension().is_some_and(|e| e == "bin") {
+        let file = fs::File::create(&args.out)
+            .with_context(|| format!("cannot create {}", args.out.display()))?;
+        sim_output::write_log_bin(file, &sim, cfg.rate_hz)
+            .with_context(|| format!("cannot write {}", args.out.display()))?;
+    } else if is_stdout(&args.out) {
         sim_output::write_csv(io::BufWriter::new(io::stdout().lock()), &sim, &comments)
             .context("cannot write to stdout")?;
     } else {
@@ -396,6 +499,7 @@ mod tests {
             noise: None,
             lsb: None,
             samples_per_turn: None,
+            rate: None,
         }
     }
 

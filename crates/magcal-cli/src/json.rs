@@ -60,6 +60,26 @@ pub struct CalibrationDoc {
     /// otherwise.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub adis16480: Option<AdisDoc>,
+    /// The input file, in the output of a batch (`magcal calibrate a.bin
+    /// b.bin …`), absent otherwise.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub source: Option<String>,
+    /// How a long log was condensed to fit in memory (consecutive records
+    /// averaged in blocks), absent when every record was a sample.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub reduction: Option<ReductionDoc>,
+}
+
+/// A log condensed into block means (`magcal_core::reduce`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ReductionDoc {
+    /// Valid records read.
+    pub records: u64,
+    /// Records per block (the last block may hold fewer).
+    pub block: usize,
+    /// Blocks, i.e. the samples the method saw (`n_samples` counts those
+    /// the method kept).
+    pub blocks: usize,
 }
 
 /// The ADIS16480 register form of a calibration (`"adis16480"`), by the
@@ -290,6 +310,8 @@ impl CalibrationDoc {
             quality: cal.quality.clone(),
             uncertainty: cal.uncertainty.clone(),
             adis16480: None,
+            source: None,
+            reduction: None,
         }
     }
 

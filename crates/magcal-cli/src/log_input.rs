@@ -6,7 +6,9 @@
 //! arrived in bursts is labelled the same as one that arrived evenly).
 
 use std::fs::File;
-use std::io::{BufReader, Read};
+use std::io::Read;
+
+use magcal_core::reduce::BlockReducer;
 use std::path::Path;
 
 use crate::csv_input::Samples;
@@ -23,17 +25,46 @@ pub struct LogSamples {
     pub header: Header,
     /// What the reader found.
     pub stats: ReadStats,
+    /// Records averaged into each sample (1: every record is a sample; see
+    /// [`read_reduced`]).
+    pub block: usize,
+    /// Valid records read.
+    pub records: u64,
 }
 
 impl LogSamples {
+    /// The warning a calibration of these samples carries when the log was
+    /// condensed into block means ([`read_reduced`]), `None` otherwise.
+    pub fn reduction_warning(&self) -> Option<String> {
+        (self.block > 1).then(|| {
+            format!(
+                "the log's {} records were averaged in blocks of {} consecutive records \
+                 ({} blocks) to bound memory; noise figures are per block (about {:.1}x \
+                 smaller than per record)",
+                self.records,
+                self.block,
+                self.samples.len(),
+                (self.block as f64).sqrt()
+            )
+        })
+    }
+
     /// `"ADIS16480 (PROD_ID 0x4060), …; 2160 records, 0 corrupt skipped,
     /// not truncated"`.
     pub fn summary(&self) -> String {
-        format!(
+        let mut out = format!(
             "{}; {}",
             self.header.device_description(),
             self.stats.summary()
-        )
+        );
+        if self.block > 1 {
+            out.push_str(&format!(
+                "; averaged in blocks of {} consecutive records ({} blocks) to fit in memory",
+                self.block,
+                self.samples.len()
+            ));
+        }
+        out
     }
 }
 
@@ -54,47 +85,53 @@ pub fn is_log_file(path: &Path) -> std::io::Result<bool> {
     Ok(crate::logfile::is_log(&b[..got]))
 }
 
-/// Reads a log's records into samples and labels its turns.
+/// Reads a log's records into samples and labels its turns (every record
+/// kept: [`read_reduced`] with no limit).
 ///
 /// # Errors
 /// [`LogError`] for a file that is not a readable log (damaged records are
 /// skipped and counted, not errors).
 pub fn read<R: Read>(input: R) -> Result<LogSamples, LogError> {
+    read_reduced(input, usize::MAX)
+}
+
+/// Reads a log for calibration in bounded memory: the records stream
+/// through a [`BlockReducer`] that keeps at most `max_blocks` means of
+/// consecutive records (a log with no more records than that comes through
+/// exactly), then the turns are labelled on what was kept.
+///
+/// # Errors
+/// As [`read`].
+pub fn read_reduced<R: Read>(input: R, max_blocks: usize) -> Result<LogSamples, LogError> {
     let mut reader = LogReader::new(input)?;
     let header = reader.header().clone();
-    let mut s = Samples::default();
-    let mut accel = Vec::new();
-    let mut gyro = Vec::new();
-    let mut all_accel = true;
-    let mut all_gyro = true;
-    let mut time = Vec::new();
+    // (A limit this large never merges: every record is kept.)
+    let mut reducer = BlockReducer::new(max_blocks.min(1 << 40));
     for rec in reader.by_ref() {
         let m = rec.mag(&header);
         if m.iter().any(|v| !v.is_finite()) {
             continue;
         }
-        let a = rec.accel(&header);
-        let g = rec.gyro_rad_s(&header);
-        let t = rec.time_s();
-        s.mag.push(m);
-        all_accel &= a.is_some();
-        all_gyro &= g.is_some();
-        accel.push(a.unwrap_or([f64::NAN; 3]));
-        gyro.push(g.unwrap_or([f64::NAN; 3]));
-        time.push(t);
-        s.lines.push(u64::from(rec.seq()) + 1);
+        reducer.push(
+            u64::from(rec.seq()) + 1,
+            rec.time_s(),
+            m,
+            rec.accel(&header),
+            rec.gyro_rad_s(&header),
+        );
     }
     if let Some(e) = reader.take_error() {
         return Err(LogError::Io(e));
     }
-    let n = s.mag.len();
-    s.time = Some(time);
-    if all_accel && n > 0 {
-        s.accel = Some(accel);
-    }
-    if all_gyro && n > 0 {
-        s.gyro = Some(gyro);
-    }
+    let r = reducer.finish();
+    let mut s = Samples {
+        mag: r.mag,
+        accel: r.accel,
+        gyro: r.gyro,
+        time: Some(r.time),
+        lines: r.first,
+        ..Samples::default()
+    };
     if s.accel.is_some() || s.gyro.is_some() {
         // Data that cannot be calibrated are refused later, with the reason;
         // here they are just left unlabelled.
@@ -111,7 +148,18 @@ pub fn read<R: Read>(input: R) -> Result<LogSamples, LogError> {
         samples: s,
         header,
         stats: reader.stats(),
+        block: r.block,
+        records: r.samples,
     })
+}
+
+/// Reads the log at `path` for calibration in bounded memory
+/// ([`read_reduced`]).
+///
+/// # Errors
+/// As [`read`], plus the file cannot be opened.
+pub fn read_path_reduced(path: &Path, max_blocks: usize) -> Result<LogSamples, LogError> {
+    read_reduced(File::open(path)?, max_blocks)
 }
 
 /// Reads the log at `path`.
@@ -119,5 +167,5 @@ pub fn read<R: Read>(input: R) -> Result<LogSamples, LogError> {
 /// # Errors
 /// As [`read`], plus the file cannot be opened.
 pub fn read_path(path: &Path) -> Result<LogSamples, LogError> {
-    read(BufReader::new(File::open(path)?))
+    read(File::open(path)?)
 }

@@ -53,6 +53,56 @@ pub fn write_csv<W: Write>(mut w: W, sim: &Simulation, comments: &[String]) -> i
     w.flush()
 }
 
+/// Writes a simulation as a log.bin in the ADIS16480 layout (the samples
+/// rounded to the device's register resolution, record `i` stamped
+/// `i / rate_hz`), as `magcal capture` would have recorded it: a test
+/// input for the log path and for the performance measurements
+/// (docs/performance.md). The turn labels are not stored (a log.bin has
+/// none; `magcal calibrate` detects the turns).
+///
+/// # Errors
+/// A failed write.
+pub fn write_log_bin<W: Write>(w: W, sim: &Simulation, rate_hz: f64) -> io::Result<()> {
+    use crate::device::adis16480::SampleWords;
+    use crate::logfile::{AdisRecord, Header, LogWriter, Record};
+    let to_io = |e: crate::logfile::WriteError| io::Error::other(e.to_string());
+    let mut out = LogWriter::create(
+        PlainWrite(io::BufWriter::with_capacity(1 << 20, w)),
+        &Header::adis16480(),
+    )
+    .map_err(to_io)?;
+    for i in 0..sim.len() {
+        let words = SampleWords::from_physical(sim.mag[i], sim.accel[i], sim.gyro[i], i as u16);
+        let rec = Record::Adis(AdisRecord {
+            seq: i as u32,
+            t_ns: (i as f64 / rate_hz * 1e9).round() as u64,
+            status: 0,
+            words,
+        });
+        out.append(&rec).map_err(to_io)?;
+    }
+    out.finish().map_err(to_io)?.0.flush()
+}
+
+/// A writer whose durability point is a flush (for output that is not a
+/// live capture).
+struct PlainWrite<W: Write>(W);
+
+impl<W: Write> Write for PlainWrite<W> {
+    fn write(&mut self, buf: &[u8]) -> io::Result<usize> {
+        self.0.write(buf)
+    }
+    fn flush(&mut self) -> io::Result<()> {
+        self.0.flush()
+    }
+}
+
+impl<W: Write> crate::logfile::Durable for PlainWrite<W> {
+    fn sync(&mut self) -> io::Result<()> {
+        self.0.flush()
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

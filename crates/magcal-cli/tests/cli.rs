@@ -628,3 +628,76 @@ fn plot_writes_an_svg_figure() {
     );
     assert!(text.contains("step"), "no step panels");
 }
+
+#[test]
+fn a_batch_calibrates_every_file_and_reports_each_failure_in_place() {
+    let dir = tempfile::tempdir().unwrap();
+    let bad = write(dir.path(), "bad.csv", "mx,my,mz\n0.1,0.2,0.3\n");
+    let sample = sample_path();
+    let out = run(&["calibrate", s(&sample), s(&bad), s(&sample), "--json", "-"]);
+    assert_eq!(code(&out), 1, "{}", stderr(&out));
+    let docs: Value = serde_json::from_str(&stdout(&out)).unwrap();
+    let docs = docs.as_array().unwrap();
+    assert_eq!(docs.len(), 3);
+    for i in [0, 2] {
+        assert_eq!(docs[i]["schema"], "magcal.calibration/1");
+        assert_eq!(docs[i]["source"], s(&sample));
+    }
+    assert_eq!(docs[0]["offset"], docs[2]["offset"]);
+    assert_eq!(docs[1]["source"], s(&bad));
+    assert!(docs[1]["error"].as_str().unwrap().contains("bad.csv"));
+    let err = stderr(&out);
+    assert!(
+        err.contains("1 of 3 files could not be calibrated"),
+        "{err}"
+    );
+    assert!(err.contains(&format!("==> {} <==", s(&bad))), "{err}");
+    // One file keeps the single-document output.
+    let one = run(&["calibrate", s(&sample), "--json", "-"]);
+    let doc: Value = serde_json::from_str(&stdout(&one)).unwrap();
+    assert!(doc.is_object() && doc.get("source").is_none());
+    // A figure or a truth is for one file.
+    let svg = dir.path().join("x.svg");
+    let o = run(&["calibrate", s(&sample), s(&sample), "--plot", s(&svg)]);
+    assert_eq!(code(&o), 2, "{}", stderr(&o));
+    assert!(stderr(&o).contains("one input file"));
+}
+
+#[test]
+fn a_long_log_bin_is_condensed_in_blocks_and_still_calibrates() {
+    let dir = tempfile::tempdir().unwrap();
+    let log = dir.path().join("long.bin");
+    let truth = dir.path().join("truth.json");
+    // 3 × 50 000 records: more than the 131 072 kept as they are.
+    let o = run(&[
+        "simulate",
+        "--seed",
+        "5",
+        "--rate",
+        "2460",
+        "--samples-per-turn",
+        "50000",
+        "--out",
+        s(&log),
+        "--truth",
+        s(&truth),
+    ]);
+    assert_eq!(code(&o), 0, "{}", stderr(&o));
+    let out = run(&["calibrate", s(&log), "--truth", s(&truth), "--json", "-"]);
+    assert_eq!(code(&out), 0, "{}", stderr(&out));
+    let doc: Value = serde_json::from_str(&stdout(&out)).unwrap();
+    assert_eq!(doc["schema"], "magcal.calibration/1");
+    assert_eq!(doc["reduction"]["records"], 150_000);
+    assert_eq!(doc["reduction"]["block"], 2);
+    assert_eq!(doc["reduction"]["blocks"], 75_000);
+    assert!(
+        doc["warnings"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .any(|w| w.as_str().unwrap().contains("averaged in blocks of 2"))
+    );
+    let e = doc["truth"]["heading_error_deg"].as_f64().unwrap();
+    assert!(e < 0.05, "heading error {e} deg");
+    assert!(stderr(&out).contains("averaged in blocks of 2 consecutive records"));
+}

@@ -28,6 +28,7 @@ pub mod linalg;
 pub mod methods;
 pub mod optimize;
 pub mod quality;
+pub mod reduce;
 #[cfg(feature = "simulate")]
 pub mod simulate;
 

@@ -174,6 +174,133 @@ pub fn calibrate(
     Ok(PyCalibration::new(cal))
 }
 
+/// Calibrates many logs (log.bin or CSV files) in parallel on every core,
+/// the GIL released: what ``magcal calibrate a.bin b.bin …`` does, for a
+/// fleet pipeline. Each file is read as ``magcal calibrate`` reads it (a
+/// long log.bin is streamed and condensed into block means, so memory
+/// stays bounded) and calibrated with the same options as
+/// :func:`calibrate`.
+///
+/// Args:
+///     paths: the files (str or os.PathLike), any number.
+///     method, robust, normalization, bootstrap_runs, functional: as for
+///         :func:`calibrate`.
+///     errors: 'raise' (default): raise the first file's error (in the order
+///         given) after all have run; 'return': put the exception in that
+///         file's place in the list instead.
+///
+/// Returns:
+///     list: one :class:`Calibration` (or, with ``errors='return'``, an
+///     exception) per path, in the order given.
+///
+/// Raises:
+///     OSError, LogFormatError, MagcalError: as :func:`read_log` and
+///         :func:`calibrate`, for the first file that failed.
+#[pyfunction]
+#[pyo3(signature = (paths, *, method="auto", robust=None, normalization=None, bootstrap_runs=None, functional=None, errors="raise"))]
+#[allow(clippy::too_many_arguments)]
+pub fn calibrate_files(
+    py: Python<'_>,
+    paths: Vec<std::path::PathBuf>,
+    method: &str,
+    robust: Option<bool>,
+    normalization: Option<&Bound<'_, PyAny>>,
+    bootstrap_runs: Option<usize>,
+    functional: Option<&str>,
+    errors: &str,
+) -> PyResult<Vec<Py<PyAny>>> {
+    let raise = match errors {
+        "raise" => true,
+        "return" => false,
+        other => {
+            return Err(PyValueError::new_err(format!(
+                "errors='{other}' is not known: use 'raise' or 'return'"
+            )));
+        }
+    };
+    let method = Method::parse(method).map_err(CoreError)?;
+    let mut opts = Options::default();
+    if let Some(r) = robust {
+        opts.robust = r;
+    }
+    if let Some(n) = self::normalization(normalization)? {
+        opts.normalization = n;
+    }
+    if let Some(b) = bootstrap_runs {
+        opts.bootstrap_runs = b;
+    }
+    if let Some(f) = functional {
+        opts.paper.form =
+            magcal_core::methods::functional::FunctionalForm::parse(f).map_err(CoreError)?;
+    }
+    let results: Vec<Result<Calibration, FileFailure>> = py.detach(|| {
+        use rayon::prelude::*;
+        paths
+            .par_iter()
+            .map(|p| calibrate_path(p, method, &opts))
+            .collect()
+    });
+    let mut out = Vec::with_capacity(results.len());
+    for (path, r) in paths.iter().zip(results) {
+        match r {
+            Ok(cal) => out.push(Py::new(py, PyCalibration::new(cal))?.into_any()),
+            Err(f) => {
+                let err = f.into_py_err(py, path);
+                if raise {
+                    return Err(err);
+                }
+                out.push(err.into_value(py).into_any());
+            }
+        }
+    }
+    Ok(out)
+}
+
+/// Why one file of [`calibrate_files`] failed (turned into a Python
+/// exception with the GIL held).
+enum FileFailure {
+    Open(std::io::Error),
+    Bin(magcal_cli::logfile::LogError),
+    Csv(magcal_cli::csv_input::InputError),
+    Calibrate(crate::errors::Failure),
+}
+
+impl FileFailure {
+    fn into_py_err(self, py: Python<'_>, path: &std::path::Path) -> PyErr {
+        let err: PyErr = match self {
+            FileFailure::Open(e) => e.into(),
+            FileFailure::Bin(e) => crate::errors::BinLogError(e).into(),
+            FileFailure::Csv(e) => crate::errors::CsvError(e).into(),
+            FileFailure::Calibrate(f) => f.into(),
+        };
+        let _ = err.value(py).call_method1(
+            "add_note",
+            (format!("while calibrating {}", path.display()),),
+        );
+        err
+    }
+}
+
+fn calibrate_path(
+    path: &std::path::Path,
+    method: Method,
+    opts: &Options,
+) -> Result<Calibration, FileFailure> {
+    use magcal_cli::{csv_input, log_input};
+    let (samples, warning) = if log_input::is_log_file(path).map_err(FileFailure::Open)? {
+        let l = log_input::read_path_reduced(path, magcal_core::reduce::DEFAULT_MAX_BLOCKS)
+            .map_err(FileFailure::Bin)?;
+        let w = l.reduction_warning();
+        (l.samples, w)
+    } else {
+        (csv_input::read_path(path).map_err(FileFailure::Csv)?, None)
+    };
+    let mut cal = guarded(|| core_calibrate(method, &samples.input(), opts))
+        .map_err(FileFailure::Calibrate)?;
+    cal.warnings.extend(warning);
+    Ok(cal)
+}
+
 fn param_to_py<'py>(py: Python<'py>, v: &ParamValue) -> PyResult<Bound<'py, PyAny>> {
     Ok(match v {
         ParamValue::Scalar(s) => s.into_pyobject(py)?.into_any(),

@@ -52,6 +52,7 @@ fn _magcal(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<calibration::PyQuality>()?;
     m.add_class::<calibration::PyUncertainty>()?;
     m.add_function(wrap_pyfunction!(calibration::calibrate, m)?)?;
+    m.add_function(wrap_pyfunction!(calibration::calibrate_files, m)?)?;
     m.add_class::<blocks::PyEllipsoidFit>()?;
     m.add_class::<blocks::PyNewtonOptions>()?;
     m.add_class::<blocks::PyNewtonResult>()?;

@@ -333,6 +333,48 @@ fn combine(pair: [u16; 2]) -> i32 {
 }
 
 impl SampleWords {
+    /// The words a device would output for these physical values (rounded
+    /// to its resolution, saturated at its range), with the new-data flag
+    /// set: the inverse of [`mag_to_gauss`](Self::mag_to_gauss),
+    /// [`accel_to_g`](Self::accel_to_g) and
+    /// [`gyro_to_rad_per_s`](Self::gyro_to_rad_per_s).
+    ///
+    /// # Examples
+    /// ```
+    /// use magcal_cli::device::adis16480::SampleWords;
+    /// let w = SampleWords::from_physical([0.25, -0.5, 0.1], [0.0, 0.0, -1.0], [0.0, 0.01, 0.0], 7);
+    /// assert_eq!(w.mag_to_gauss(), [0.25, -0.5, 0.1]);
+    /// assert!((w.accel_to_g()[2] + 1.0).abs() < 1e-7);
+    /// assert!((w.gyro_to_rad_per_s()[1] - 0.01).abs() < 1e-8);
+    /// assert!(w.is_fresh() && w.seq_cnt == 7);
+    /// ```
+    pub fn from_physical(
+        mag_gauss: [f64; 3],
+        accel_g: [f64; 3],
+        gyro_rad_s: [f64; 3],
+        seq_cnt: u16,
+    ) -> Self {
+        let wide = |v: f64, counts: f64| {
+            let c = (v * counts)
+                .round()
+                .clamp(f64::from(i32::MIN), f64::from(i32::MAX)) as i32 as u32;
+            [(c & 0xFFFF) as u16, (c >> 16) as u16]
+        };
+        SampleWords {
+            sys_e_flag: FLAG_NEW_MAG,
+            diag_sts: 0,
+            seq_cnt,
+            temp_out: 0,
+            magn: mag_gauss.map(|v| {
+                (v * MAG_COUNTS_PER_GAUSS)
+                    .round()
+                    .clamp(f64::from(i16::MIN), f64::from(i16::MAX)) as i16 as u16
+            }),
+            gyro: gyro_rad_s.map(|v| wide(v.to_degrees(), GYRO_COUNTS_PER_DPS)),
+            accel: accel_g.map(|v| wide(v, ACCEL_COUNTS_PER_G)),
+        }
+    }
+
     /// From the words of [`regs::SAMPLE`], in that order.
     pub fn from_sample_order(w: &[u16; 19]) -> Self {
         SampleWords {
