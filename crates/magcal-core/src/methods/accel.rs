@@ -28,7 +28,7 @@
 //! Sign convention: a resting accelerometer reads the specific force,
 //! pointing *up*; gravity's direction is `d = −a / |a|`.
 
-use nalgebra::{DMatrix, DVector, Matrix3, Rotation3, Vector3};
+use nalgebra::{DMatrix, DVector, Matrix3, Rotation3, SMatrix, SVector, Vector3};
 
 use crate::error::{Error, Result};
 use crate::fit::Solver;
@@ -125,8 +125,8 @@ pub fn static_samples(
         norms.push(Vector3::from(*a).norm());
     }
     let g = median(&norms);
-    let mut idx = Vec::new();
-    let mut dirs = Vec::new();
+    let mut idx = Vec::with_capacity(accel.len());
+    let mut dirs = Vec::with_capacity(accel.len());
     for (i, a) in accel.iter().enumerate() {
         if !(g > 0.0) || (norms[i] - g).abs() > opts.accel_tolerance * g {
             continue;
@@ -143,25 +143,47 @@ pub fn static_samples(
     Ok((idx, dirs))
 }
 
+/// The median (the mean of the two middle values for an even count; NaN
+/// for none), by selection rather than a full sort.
 pub(crate) fn median(v: &[f64]) -> f64 {
-    if v.is_empty() {
+    median_in_place(&mut v.to_vec())
+}
+
+/// [`median`] of `s`, reordering `s`: the values are those of the sorted
+/// slice (`f64::total_cmp` order), found in linear time.
+fn median_in_place(s: &mut [f64]) -> f64 {
+    let n = s.len();
+    if n == 0 {
         return f64::NAN;
     }
-    let mut s = v.to_vec();
-    s.sort_by(f64::total_cmp);
-    let n = s.len();
+    let (left, mid, _) = s.select_nth_unstable_by(n / 2, f64::total_cmp);
+    let mid = *mid;
     if n % 2 == 1 {
-        s[n / 2]
+        mid
     } else {
-        0.5 * (s[n / 2 - 1] + s[n / 2])
+        // The largest of the lower half is the sorted slice's `s[n/2 − 1]`.
+        let below = left.iter().copied().max_by(f64::total_cmp).unwrap_or(mid);
+        0.5 * (below + mid)
     }
 }
 
 /// Robust standard deviation `1.4826 · MAD` about the median.
 pub(crate) fn robust_sigma(r: &[f64]) -> f64 {
-    let m = median(r);
-    let dev: Vec<f64> = r.iter().map(|v| (v - m).abs()).collect();
-    1.4826 * median(&dev)
+    median_and_sigma(r).1
+}
+
+/// The median of `r` and [`robust_sigma`] of `r`, with one copy of `r`.
+fn median_and_sigma(r: &[f64]) -> (f64, f64) {
+    median_and_sigma_in_place(&mut r.to_vec())
+}
+
+/// [`median_and_sigma`] of `s`, overwriting `s`.
+fn median_and_sigma_in_place(s: &mut [f64]) -> (f64, f64) {
+    let m = median_in_place(s);
+    for v in s.iter_mut() {
+        *v = (*v - m).abs();
+    }
+    (m, 1.4826 * median_in_place(s))
 }
 
 fn check_gravity_spread(dirs: &[Vector3<f64>]) -> Result<()> {
@@ -210,6 +232,12 @@ fn linear_alignment(ys: &[Vector3<f64>], ds: &[Vector3<f64>]) -> Result<(Matrix3
     Ok((r.transpose(), sign / scale))
 }
 
+/// Number of refined parameters: x0 (3), U upper (6), δ (3), c (1).
+const N_PARAMS: usize = 13;
+
+type Vec13 = SVector<f64, N_PARAMS>;
+type Mat13 = SMatrix<f64, N_PARAMS, N_PARAMS>;
+
 /// Parameter vector: x0 (3), U upper (6), rotation vector δ (3), c (1).
 struct Params {
     offset: Vector3<f64>,
@@ -219,9 +247,9 @@ struct Params {
 }
 
 impl Params {
-    fn pack(&self) -> DVector<f64> {
+    fn pack(&self) -> Vec13 {
         let u = &self.u;
-        DVector::from_vec(vec![
+        Vec13::from_column_slice(&[
             self.offset.x,
             self.offset.y,
             self.offset.z,
@@ -239,9 +267,9 @@ impl Params {
     }
 
     /// Parameters from a packed vector; the rotation is `exp(δ) · base`.
-    fn unpack(p: &DVector<f64>, base: &Matrix3<f64>) -> Params {
+    fn unpack(p: &Vec13, base: &Matrix3<f64>) -> Params {
         let u = Matrix3::new(p[3], p[4], p[5], 0.0, p[6], p[7], 0.0, 0.0, p[8]);
-        let rot = Rotation3::new(Vector3::new(p[9], p[10], p[11])).into_inner() * base;
+        let rot = Rotation3::new(rotation_vector(p)).into_inner() * base;
         Params {
             offset: Vector3::new(p[0], p[1], p[2]),
             u,
@@ -251,77 +279,202 @@ impl Params {
     }
 }
 
-struct Problem<'a> {
-    mag: &'a [[f64; 3]],
-    sphere_idx: Vec<usize>,
+/// The rotation vector δ of a packed parameter vector.
+fn rotation_vector(p: &Vec13) -> Vector3<f64> {
+    Vector3::new(p[9], p[10], p[11])
+}
+
+/// The left Jacobian of SO(3) at δ: `exp(δ + ε) ≈ exp(J_l(δ) ε) exp(δ)`,
+/// `J_l = I + (1 − cos θ)/θ² [δ]× + (θ − sin θ)/θ³ [δ]×²`, θ = |δ|.
+fn left_jacobian(delta: &Vector3<f64>) -> Matrix3<f64> {
+    let t2 = delta.norm_squared();
+    let (a, b) = if t2 < 1e-8 {
+        // Taylor series; the next terms are below 1e-17.
+        (0.5 - t2 / 24.0, 1.0 / 6.0 - t2 / 120.0)
+    } else {
+        let t = t2.sqrt();
+        let (s, c) = t.sin_cos();
+        ((1.0 - c) / t2, (t - s) / (t2 * t))
+    };
+    let k = delta.cross_matrix();
+    Matrix3::identity() + k * a + k * k * b
+}
+
+/// Adds `row rowᵀ` to the upper triangle of `a` and `row · r` to `g`, for
+/// a Jacobian row whose non-zero entries are the `N` from `OFF` on.
+#[inline(always)]
+fn accumulate<const OFF: usize, const N: usize>(
+    a: &mut [[f64; N_PARAMS]; N_PARAMS],
+    g: &mut [f64; N_PARAMS],
+    row: &[f64; N],
+    r: f64,
+) {
+    for i in 0..N {
+        let ri = row[i];
+        g[OFF + i] += ri * r;
+        for j in i..N {
+            a[OFF + i][OFF + j] += ri * row[j];
+        }
+    }
+}
+
+/// The whitened residuals: the sphere residual of every sample in
+/// `sphere_x` and the dot residual of every static sample in `dot_x`.
+struct Problem {
+    /// Samples of the sphere residual.
+    sphere_x: Vec<Vector3<f64>>,
+    /// Indices (into the input) of the static samples.
     dot_idx: Vec<usize>,
+    /// The static samples, in `dot_idx` order.
+    dot_x: Vec<Vector3<f64>>,
+    /// Their gravity directions.
     dirs: Vec<Vector3<f64>>,
     w_sphere: f64,
     w_dot: f64,
 }
 
-impl Problem<'_> {
+impl Problem {
     fn residuals(&self, p: &Params, joint: bool, out: &mut Vec<f64>) {
         out.clear();
         if joint {
-            for &i in &self.sphere_idx {
-                let y = p.u * (Vector3::from(self.mag[i]) - p.offset);
+            for x in &self.sphere_x {
+                let y = p.u * (x - p.offset);
                 out.push(self.w_sphere * (y.norm() - 1.0));
             }
         }
-        for (k, &i) in self.dot_idx.iter().enumerate() {
-            let y = p.u * (Vector3::from(self.mag[i]) - p.offset);
+        for (x, d) in self.dot_x.iter().zip(&self.dirs) {
+            let y = p.u * (x - p.offset);
             let v = p.rotation * y;
-            out.push(self.w_dot * (v.dot(&self.dirs[k]) - p.c));
+            out.push(self.w_dot * (v.dot(d) - p.c));
         }
+    }
+
+    /// The sum of the squared residuals (the same values, in the same order,
+    /// as [`Problem::residuals`]).
+    fn cost(&self, p: &Params, joint: bool) -> f64 {
+        let mut f = 0.0;
+        if joint {
+            for x in &self.sphere_x {
+                let y = p.u * (x - p.offset);
+                let r = self.w_sphere * (y.norm() - 1.0);
+                f += r * r;
+            }
+        }
+        for (x, d) in self.dot_x.iter().zip(&self.dirs) {
+            let y = p.u * (x - p.offset);
+            let v = p.rotation * y;
+            let r = self.w_dot * (v.dot(d) - p.c);
+            f += r * r;
+        }
+        f
+    }
+
+    /// `JᵀJ` and `Jᵀr` at `p` (whose rotation is `exp(δ) · base`), with
+    /// the analytic Jacobian accumulated row by row: over all 13
+    /// parameters, or with `all` false over δ and c only (the other
+    /// entries are then zero).
+    ///
+    /// With `z = x − x0`, `y = U z`, `v = R y`:
+    /// - sphere, `r = w (|y| − 1)`: `∂r/∂x0 = −w Uᵀ y / |y|`,
+    ///   `∂r/∂U_ab = w y_a z_b / |y|`;
+    /// - dot, `r = w (dᵀ v − c)` with `q = w Rᵀ d`: `∂r/∂x0 = −Uᵀ q`,
+    ///   `∂r/∂U_ab = q_a z_b`, `∂r/∂δ = w J_l(δ)ᵀ (v × d)`, `∂r/∂c = −w`.
+    fn normal_equations(
+        &self,
+        p: &Params,
+        delta: &Vector3<f64>,
+        joint: bool,
+        all: bool,
+    ) -> (Mat13, Vec13) {
+        let mut a = [[0.0; N_PARAMS]; N_PARAMS];
+        let mut g = [0.0; N_PARAMS];
+        let ut = p.u.transpose();
+        let (o, u) = (p.offset, p.u);
+        if joint && all {
+            let w = self.w_sphere;
+            for x in &self.sphere_x {
+                let z = x - o;
+                let y = u * z;
+                let n = y.norm();
+                let r = w * (n - 1.0);
+                let ky = y * (w / n);
+                let s = ut * ky;
+                let row = [
+                    -s.x,
+                    -s.y,
+                    -s.z,
+                    ky.x * z.x,
+                    ky.x * z.y,
+                    ky.x * z.z,
+                    ky.y * z.y,
+                    ky.y * z.z,
+                    ky.z * z.z,
+                ];
+                accumulate::<0, 9>(&mut a, &mut g, &row, r);
+            }
+        }
+        let w = self.w_dot;
+        let rt = p.rotation.transpose();
+        let jlt = left_jacobian(delta).transpose() * w;
+        for (x, d) in self.dot_x.iter().zip(&self.dirs) {
+            let z = x - o;
+            let y = u * z;
+            let v = p.rotation * y;
+            let r = w * (v.dot(d) - p.c);
+            let e = jlt * v.cross(d);
+            if !all {
+                accumulate::<9, 4>(&mut a, &mut g, &[e.x, e.y, e.z, -w], r);
+                continue;
+            }
+            let q = rt * d * w;
+            let s = ut * q;
+            let row = [
+                -s.x,
+                -s.y,
+                -s.z,
+                q.x * z.x,
+                q.x * z.y,
+                q.x * z.z,
+                q.y * z.y,
+                q.y * z.z,
+                q.z * z.z,
+                e.x,
+                e.y,
+                e.z,
+                -w,
+            ];
+            accumulate::<0, N_PARAMS>(&mut a, &mut g, &row, r);
+        }
+        let jtj = Mat13::from_fn(|i, j| if i <= j { a[i][j] } else { a[j][i] });
+        (jtj, Vec13::from_column_slice(&g))
     }
 }
 
-/// Levenberg–Marquardt with a central-difference Jacobian over the free
+/// Levenberg–Marquardt with the analytic Jacobian over the free
 /// parameters (`free[j]` false keeps parameter j fixed). Returns the
 /// optimum, (JᵀJ)⁻¹ at it, and the iterations.
 fn levenberg_marquardt(
-    prob: &Problem<'_>,
-    p0: DVector<f64>,
+    prob: &Problem,
+    p0: Vec13,
     base: &Matrix3<f64>,
     joint: bool,
-    free: &[bool; 13],
-) -> (DVector<f64>, Option<DMatrix<f64>>, usize) {
-    let cols: Vec<usize> = (0..13).filter(|&j| free[j]).collect();
+    free: &[bool; N_PARAMS],
+) -> (Vec13, Option<DMatrix<f64>>, usize) {
+    let cols: Vec<usize> = (0..N_PARAMS).filter(|&j| free[j]).collect();
     let n = cols.len();
     let mut p = p0;
-    let mut r = Vec::new();
-    let cost = |p: &DVector<f64>, r: &mut Vec<f64>| {
-        prob.residuals(&Params::unpack(p, base), joint, r);
-        r.iter().map(|v| v * v).sum::<f64>()
-    };
-    let mut f = cost(&p, &mut r);
+    let cost = |p: &Vec13| prob.cost(&Params::unpack(p, base), joint);
+    let mut f = cost(&p);
     let mut lambda = 1e-3;
     let mut iterations = 0;
+    let all = free[..9].iter().any(|&f| f);
     let mut jtj = DMatrix::zeros(n, n);
-    let jacobian = |p: &DVector<f64>, m: usize| {
-        let mut jac = DMatrix::zeros(m, n);
-        let mut rp = Vec::new();
-        let mut rm = Vec::new();
-        for (c, &j) in cols.iter().enumerate() {
-            let h = 1e-6 * p[j].abs().max(1e-3);
-            let mut q = p.clone();
-            q[j] += h;
-            prob.residuals(&Params::unpack(&q, base), joint, &mut rp);
-            q[j] -= 2.0 * h;
-            prob.residuals(&Params::unpack(&q, base), joint, &mut rm);
-            for i in 0..m {
-                jac[(i, c)] = (rp[i] - rm[i]) / (2.0 * h);
-            }
-        }
-        jac
-    };
     for _ in 0..50 {
         iterations += 1;
-        let m = r.len();
-        let jac = jacobian(&p, m);
-        jtj = jac.transpose() * &jac;
-        let g = jac.transpose() * DVector::from_column_slice(&r);
+        let (a, b) =
+            prob.normal_equations(&Params::unpack(&p, base), &rotation_vector(&p), joint, all);
+        jtj = DMatrix::from_fn(n, n, |i, j| a[(cols[i], cols[j])]);
+        let minus_g = DVector::from_fn(n, |i, _| -b[cols[i]]);
         let mut improved = false;
         for _ in 0..20 {
             let mut a = jtj.clone();
@@ -329,20 +482,18 @@ fn levenberg_marquardt(
                 a[(k, k)] *= 1.0 + lambda;
                 a[(k, k)] += 1e-15;
             }
-            let Some(step) = a.cholesky().map(|c| c.solve(&(-&g))) else {
+            let Some(step) = a.cholesky().map(|c| c.solve(&minus_g)) else {
                 lambda *= 10.0;
                 continue;
             };
-            let mut q = p.clone();
+            let mut q = p;
             for (c, &j) in cols.iter().enumerate() {
                 q[j] += step[c];
             }
-            let mut rq = Vec::new();
-            let fq = cost(&q, &mut rq);
+            let fq = cost(&q);
             if fq < f {
                 let rel = (f - fq) / f.max(f64::MIN_POSITIVE);
                 p = q;
-                r = rq;
                 f = fq;
                 lambda = (lambda * 0.3).max(1e-12);
                 improved = true;
@@ -393,7 +544,7 @@ pub fn calibrate(
             samples: mag.len(),
         });
     }
-    let s1 = step1(mag, Solver::Qr)?;
+    let s1 = step1(mag, Solver::Auto)?;
     let (static_idx, static_dirs) = static_samples(accel, gyro, opts)?;
     if static_idx.len() < MIN_STATIC {
         return Err(Error::NotStatic {
@@ -411,12 +562,14 @@ pub fn calibrate(
     let mut result = None;
     for _round in 0..6 {
         // Linear start on the current inliers.
-        let (dot_idx, dirs): (Vec<usize>, Vec<Vector3<f64>>) = static_idx
-            .iter()
-            .zip(&static_dirs)
-            .filter(|(i, _)| keep[**i])
-            .map(|(i, d)| (*i, *d))
-            .unzip();
+        let mut dot_idx = Vec::with_capacity(static_idx.len());
+        let mut dirs = Vec::with_capacity(static_idx.len());
+        for (&i, d) in static_idx.iter().zip(&static_dirs) {
+            if keep[i] {
+                dot_idx.push(i);
+                dirs.push(*d);
+            }
+        }
         if dot_idx.len() < MIN_STATIC {
             return Err(Error::NotStatic {
                 got: dot_idx.len(),
@@ -429,23 +582,28 @@ pub fn calibrate(
             .map(|&i| u * (Vector3::from(mag[i]) - offset))
             .collect();
         let (rot0, c0) = linear_alignment(&ys, &dirs)?;
-        let sphere_idx: Vec<usize> = (0..mag.len()).filter(|&i| keep[i]).collect();
+        let mut sphere_x = Vec::with_capacity(mag.len());
+        for (x, &k) in mag.iter().zip(&keep) {
+            if k {
+                sphere_x.push(Vector3::from(*x));
+            }
+        }
 
         // Noise scales for the weights, from the linear solution.
-        let sphere_res: Vec<f64> = sphere_idx
+        let mut sphere_res: Vec<f64> = sphere_x
             .iter()
-            .map(|&i| (u * (Vector3::from(mag[i]) - offset)).norm() - 1.0)
+            .map(|x| (u * (x - offset)).norm() - 1.0)
             .collect();
-        let dot_res: Vec<f64> = ys
+        let mut dot_res: Vec<f64> = ys
             .iter()
             .zip(&dirs)
             .map(|(y, d)| (rot0 * y).dot(d) - c0)
             .collect();
-        let s_sphere = robust_sigma(&sphere_res).max(1e-9);
-        let s_dot = robust_sigma(&dot_res).max(1e-9);
+        let s_sphere = median_and_sigma_in_place(&mut sphere_res).1.max(1e-9);
+        let s_dot = median_and_sigma_in_place(&mut dot_res).1.max(1e-9);
         let mut prob = Problem {
-            mag,
-            sphere_idx,
+            sphere_x,
+            dot_x: dot_idx.iter().map(|&i| Vector3::from(mag[i])).collect(),
             dot_idx,
             dirs,
             w_sphere: 1.0 / s_sphere,
@@ -458,7 +616,7 @@ pub fn calibrate(
             c: c0,
         };
         // Rotation and c first, then everything.
-        let mut free = [false; 13];
+        let mut free = [false; N_PARAMS];
         free[9..].fill(true);
         let (p1, _, _) = levenberg_marquardt(&prob, start.pack(), &rot0, false, &free);
         let mid = Params::unpack(&p1, &rot0);
@@ -469,22 +627,19 @@ pub fn calibrate(
             p[11] = 0.0;
             let base = mid.rotation;
             // Re-estimate the weights at the better start.
-            let mut r = Vec::new();
+            let mut r = Vec::with_capacity(prob.sphere_x.len() + prob.dot_x.len());
             prob.residuals(&mid, true, &mut r);
-            let ns = prob.sphere_idx.len();
-            let s_sphere2 = robust_sigma(
-                &r[..ns]
-                    .iter()
-                    .map(|v| v / prob.w_sphere)
-                    .collect::<Vec<_>>(),
-            );
-            let s_dot2 = robust_sigma(&r[ns..].iter().map(|v| v / prob.w_dot).collect::<Vec<_>>());
+            let (rs, rd) = r.split_at_mut(prob.sphere_x.len());
+            rs.iter_mut().for_each(|v| *v /= prob.w_sphere);
+            rd.iter_mut().for_each(|v| *v /= prob.w_dot);
+            let s_sphere2 = median_and_sigma_in_place(rs).1;
+            let s_dot2 = median_and_sigma_in_place(rd).1;
             prob.w_sphere = 1.0 / s_sphere2.max(1e-9);
             prob.w_dot = 1.0 / s_dot2.max(1e-9);
-            let (p2, cov, it) = levenberg_marquardt(&prob, p, &base, true, &[true; 13]);
+            let (p2, cov, it) = levenberg_marquardt(&prob, p, &base, true, &[true; N_PARAMS]);
             (p2, cov, it, base)
         } else {
-            (p1.clone(), None, 0, rot0)
+            (p1, None, 0, rot0)
         };
         let fin = Params::unpack(&final_p, &base);
 
@@ -502,25 +657,27 @@ pub fn calibrate(
                     (fin.rotation * fin.u * (Vector3::from(mag[i]) - fin.offset)).dot(d) - fin.c
                 })
                 .collect();
-            let inl_s: Vec<f64> = (0..mag.len())
-                .filter(|&i| keep[i])
-                .map(|i| sphere_all[i])
-                .collect();
-            let ss = robust_sigma(&inl_s).max(1e-12);
-            let ms = median(&inl_s);
+            let mut inl_s = Vec::with_capacity(mag.len());
+            for (r, &k) in sphere_all.iter().zip(&keep) {
+                if k {
+                    inl_s.push(*r);
+                }
+            }
+            let (ms, ss) = median_and_sigma_in_place(&mut inl_s);
+            let ss = ss.max(1e-12);
             for (i, r) in sphere_all.iter().enumerate() {
                 if (r - ms).abs() > OUTLIER_THRESHOLD * ss {
                     new_keep[i] = false;
                 }
             }
-            let inl_d: Vec<f64> = static_idx
-                .iter()
-                .zip(&dot_all)
-                .filter(|(i, _)| keep[**i])
-                .map(|(_, r)| *r)
-                .collect();
-            let sd = robust_sigma(&inl_d).max(1e-12);
-            let md = median(&inl_d);
+            let mut inl_d = Vec::with_capacity(static_idx.len());
+            for (&i, r) in static_idx.iter().zip(&dot_all) {
+                if keep[i] {
+                    inl_d.push(*r);
+                }
+            }
+            let (md, sd) = median_and_sigma_in_place(&mut inl_d);
+            let sd = sd.max(1e-12);
             for (k, &i) in static_idx.iter().enumerate() {
                 if (dot_all[k] - md).abs() > OUTLIER_THRESHOLD * sd {
                     new_keep[i] = false;
@@ -554,4 +711,153 @@ pub fn calibrate(
     }
     let _ = rejected;
     result.ok_or_else(|| Error::InvalidArgument("no refinement round ran".into()))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Deterministic pseudo-random numbers in [−0.5, 0.5).
+    fn rng(seed: u64) -> impl FnMut() -> f64 {
+        let mut state = seed;
+        move || {
+            state = state
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            ((state >> 11) as f64 / (1u64 << 53) as f64) - 0.5
+        }
+    }
+
+    fn random_problem(rnd: &mut impl FnMut() -> f64) -> Problem {
+        let point = |rnd: &mut dyn FnMut() -> f64| {
+            Vector3::new(0.3 + rnd(), -0.2 + rnd(), 0.1 + rnd()) * 2.0
+        };
+        let sphere_x: Vec<Vector3<f64>> = (0..40).map(|_| point(rnd)).collect();
+        let dot_x: Vec<Vector3<f64>> = (0..25).map(|_| point(rnd)).collect();
+        let dirs = (0..25)
+            .map(|_| Vector3::new(rnd(), rnd(), rnd() - 1.0).normalize())
+            .collect();
+        Problem {
+            sphere_x,
+            dot_idx: (0..25).collect(),
+            dot_x,
+            dirs,
+            w_sphere: 3.0,
+            w_dot: 5.0,
+        }
+    }
+
+    /// `JᵀJ` and `Jᵀr` with the central-difference Jacobian of
+    /// [`Problem::residuals`].
+    fn finite_difference_normal_equations(
+        prob: &Problem,
+        p: &Vec13,
+        base: &Matrix3<f64>,
+        joint: bool,
+    ) -> (Mat13, Vec13) {
+        let mut r = Vec::new();
+        prob.residuals(&Params::unpack(p, base), joint, &mut r);
+        let m = r.len();
+        let mut jac = DMatrix::<f64>::zeros(m, N_PARAMS);
+        let (mut rp, mut rm) = (Vec::new(), Vec::new());
+        for j in 0..N_PARAMS {
+            let h = 1e-6;
+            let (mut pp, mut pm) = (*p, *p);
+            pp[j] += h;
+            pm[j] -= h;
+            prob.residuals(&Params::unpack(&pp, base), joint, &mut rp);
+            prob.residuals(&Params::unpack(&pm, base), joint, &mut rm);
+            for i in 0..m {
+                jac[(i, j)] = (rp[i] - rm[i]) / (2.0 * h);
+            }
+        }
+        let jtj = jac.transpose() * &jac;
+        let g = jac.transpose() * DVector::from_vec(r);
+        (
+            Mat13::from_fn(|i, j| jtj[(i, j)]),
+            Vec13::from_fn(|i, _| g[i]),
+        )
+    }
+
+    #[test]
+    fn accel_analytic_jacobian_matches_central_differences() {
+        let mut rnd = rng(7);
+        let prob = random_problem(&mut rnd);
+        let base = Rotation3::new(Vector3::new(0.4, -0.7, 1.1)).into_inner();
+        // δ of 0.5 rad and of 1e-5 rad (the series branch of J_l).
+        for scale in [1.0, 2e-5] {
+            let mut p = Vec13::from_fn(|_, _| rnd());
+            p[3] += 1.1;
+            p[6] += 0.9;
+            p[8] += 1.2;
+            for k in 9..12 {
+                p[k] *= scale;
+            }
+            let delta = rotation_vector(&p);
+            let params = Params::unpack(&p, &base);
+            let (a, g) = prob.normal_equations(&params, &delta, true, true);
+            let (fa, fg) = finite_difference_normal_equations(&prob, &p, &base, true);
+            let da = (a - fa).abs().max() / fa.abs().max();
+            let dg = (g - fg).abs().max() / fg.abs().max();
+            assert!(da < 1e-8 && dg < 1e-8, "δ scale {scale}: {da:e} {dg:e}");
+
+            // Dot residuals only, rotation and c only.
+            let (a, g) = prob.normal_equations(&params, &delta, false, false);
+            let (fa, fg) = finite_difference_normal_equations(&prob, &p, &base, false);
+            let blk = |m: &Mat13| m.fixed_view::<4, 4>(9, 9).into_owned();
+            let da = (blk(&a) - blk(&fa)).abs().max() / blk(&fa).abs().max();
+            let dg = (g.fixed_rows::<4>(9) - fg.fixed_rows::<4>(9)).abs().max()
+                / fg.fixed_rows::<4>(9).abs().max();
+            assert!(da < 1e-8 && dg < 1e-8, "δ scale {scale}: {da:e} {dg:e}");
+            assert!(a.fixed_view::<13, 9>(0, 0).iter().all(|v| *v == 0.0));
+            assert!(g.fixed_rows::<9>(0).iter().all(|v| *v == 0.0));
+        }
+    }
+
+    #[test]
+    fn accel_cost_is_the_sum_of_squared_residuals() {
+        let mut rnd = rng(11);
+        let prob = random_problem(&mut rnd);
+        let mut p = Vec13::from_fn(|_, _| rnd());
+        p[3] += 1.0;
+        p[6] += 1.0;
+        p[8] += 1.0;
+        let params = Params::unpack(&p, &Matrix3::identity());
+        for joint in [false, true] {
+            let mut r = Vec::new();
+            prob.residuals(&params, joint, &mut r);
+            let f: f64 = r.iter().map(|v| v * v).sum();
+            assert_eq!(prob.cost(&params, joint), f);
+        }
+    }
+
+    #[test]
+    fn accel_median_by_selection_matches_the_sorted_median() {
+        let mut rnd = rng(3);
+        for n in 0..40 {
+            // with ties: values rounded to a coarse grid
+            let v: Vec<f64> = (0..n).map(|_| (rnd() * 8.0).round()).collect();
+            let mut s = v.clone();
+            s.sort_by(f64::total_cmp);
+            let expected = if n == 0 {
+                f64::NAN
+            } else if n % 2 == 1 {
+                s[n / 2]
+            } else {
+                0.5 * (s[n / 2 - 1] + s[n / 2])
+            };
+            let got = median(&v);
+            assert!(
+                got == expected || (got.is_nan() && expected.is_nan()),
+                "{n}"
+            );
+            let dev: Vec<f64> = v.iter().map(|x| (x - expected).abs()).collect();
+            let (m, sigma) = median_and_sigma(&v);
+            assert!(m == got || (m.is_nan() && got.is_nan()));
+            if n > 0 {
+                assert_eq!(sigma, 1.4826 * median(&dev));
+                assert_eq!(robust_sigma(&v), sigma);
+            }
+        }
+    }
 }

@@ -142,7 +142,6 @@ pub const MIN_TURN_SAMPLES: usize = 5;
 
 type Vec13 = SVector<f64, N_GLOBALS>;
 type Mat13 = SMatrix<f64, N_GLOBALS, N_GLOBALS>;
-type Jac = SMatrix<f64, 3, N_GLOBALS>;
 
 /// Name of the refinement in error messages.
 const STEP: &str = "maximum-likelihood refinement (algorithm.md §7)";
@@ -390,36 +389,156 @@ fn solve_heading(y: &Vector3<f64>, e: &Ellipse, mut psi: f64) -> f64 {
     psi
 }
 
-/// The projected Jacobian `(I − j jᵀ/|j|²) G` of one sample's residual
-/// w.r.t. the globals, and the model point `C b` (algorithm.md §7).
-fn projected_jacobian(
-    c: &Matrix3<f64>,
-    e: &Ellipse,
-    inclination: f64,
-    sample: &Sample,
+/// A heading ψ with its sine and cosine (computed once, where the cost
+/// needs them, and reused by the normal equations).
+#[derive(Debug, Clone, Copy, Default)]
+struct Heading {
     psi: f64,
-) -> (Jac, Vector3<f64>) {
-    let (si, ci) = inclination.sin_cos();
-    let (s, co) = psi.sin_cos();
-    let horizontal = sample.u * co + sample.v * s;
-    let b = sample.e * si + horizontal * ci;
-    let db_di = sample.e * ci - horizontal * si;
-    let mut g = Jac::zeros();
-    for r in 0..3 {
-        for col in 0..3 {
-            g[(r, 3 * r + col)] = -b[col];
+    sin: f64,
+    cos: f64,
+}
+
+impl Heading {
+    fn new(psi: f64) -> Self {
+        let (sin, cos) = psi.sin_cos();
+        Heading { psi, sin, cos }
+    }
+}
+
+/// One sample's terms of the projected Jacobian `J = (I − ĵ ĵᵀ) G`
+/// (algorithm.md §7) at globals `c`, `sin I`, `cos I` and heading ψ.
+///
+/// `G = ∂r/∂globals` has the structure `G[r, 3r + s] = −b_s`,
+/// `G[r, 9 + r] = −1`, `G[:, 12] = −m` with `m = C ∂b/∂I`, so only `b`,
+/// `m` and the unit vector `ĵ` along `j = ∂r/∂ψ` (zero when `j` vanishes
+/// or is not finite: no projection) are returned, with the model point
+/// `C b`.
+struct SampleTerms {
+    b: Vector3<f64>,
+    m: Vector3<f64>,
+    jh: Vector3<f64>,
+    cb: Vector3<f64>,
+}
+
+impl SampleTerms {
+    fn new(c: &Matrix3<f64>, si: f64, ci: f64, sample: &Sample, heading: &Heading) -> Self {
+        let (s, co) = (heading.sin, heading.cos);
+        let horizontal = sample.u * co + sample.v * s;
+        let b = sample.e * si + horizontal * ci;
+        let db_di = sample.e * ci - horizontal * si;
+        let (ce, cu, cv) = (c * sample.e, c * sample.u, c * sample.v);
+        let ch = cu * co + cv * s;
+        let j = (cu * s - cv * co) * ci;
+        let jj = j.norm_squared();
+        let jh = if jj > 0.0 && jj.is_finite() {
+            j / jj.sqrt()
+        } else {
+            Vector3::zeros()
+        };
+        SampleTerms {
+            b,
+            m: c * db_di,
+            jh,
+            cb: ce * si + ch * ci,
         }
-        g[(r, 9 + r)] = -1.0;
     }
-    g.set_column(12, &(-(c * db_di)));
-    let j = e.p * s - e.q * co;
-    let jj = j.norm_squared();
-    if jj > 0.0 && jj.is_finite() {
-        let jh = j / jj.sqrt();
-        let proj = jh.transpose() * g;
-        g -= jh * proj;
+}
+
+/// `Σ J_iᵀ J_i` and `Σ J_iᵀ r_i` of the projected Jacobians, accumulated
+/// without forming `J_i`: `JᵀJ = GᵀG − q qᵀ` with `q = Gᵀ ĵ` (`I − ĵ ĵᵀ` is
+/// a projector), where the sum of `GᵀG` needs only the moments of `b` and
+/// `m` ([`SampleTerms`]), and `Jᵀ r = Gᵀ (r − ĵ (ĵ · r))`.
+struct NormalAccumulator {
+    /// `Σ b bᵀ`, `Σ b`, `Σ m bᵀ`, `Σ m`, `Σ |m|²`, the count.
+    bb: Matrix3<f64>,
+    b: Vector3<f64>,
+    mb: Matrix3<f64>,
+    m: Vector3<f64>,
+    mm: f64,
+    count: f64,
+    /// Upper triangle of `Σ q qᵀ`.
+    qq: [[f64; N_GLOBALS]; N_GLOBALS],
+    /// `Σ Jᵀ r`.
+    g: [f64; N_GLOBALS],
+}
+
+impl NormalAccumulator {
+    fn new() -> Self {
+        NormalAccumulator {
+            bb: Matrix3::zeros(),
+            b: Vector3::zeros(),
+            mb: Matrix3::zeros(),
+            m: Vector3::zeros(),
+            mm: 0.0,
+            count: 0.0,
+            qq: [[0.0; N_GLOBALS]; N_GLOBALS],
+            g: [0.0; N_GLOBALS],
+        }
     }
-    (g, c * b)
+
+    /// Adds one sample, and its residual `r` when the gradient is wanted.
+    #[inline(always)]
+    fn add(&mut self, t: &SampleTerms, r: Option<&Vector3<f64>>) {
+        let (b, m, jh) = (&t.b, &t.m, &t.jh);
+        self.bb += b * b.transpose();
+        self.b += b;
+        self.mb += m * b.transpose();
+        self.m += m;
+        self.mm += m.norm_squared();
+        self.count += 1.0;
+        let q: [f64; N_GLOBALS] = [
+            -jh.x * b.x,
+            -jh.x * b.y,
+            -jh.x * b.z,
+            -jh.y * b.x,
+            -jh.y * b.y,
+            -jh.y * b.z,
+            -jh.z * b.x,
+            -jh.z * b.y,
+            -jh.z * b.z,
+            -jh.x,
+            -jh.y,
+            -jh.z,
+            -m.dot(jh),
+        ];
+        for (i, (row, &qi)) in self.qq.iter_mut().zip(&q).enumerate() {
+            for (acc, &qj) in row[i..].iter_mut().zip(&q[i..]) {
+                *acc += qi * qj;
+            }
+        }
+        if let Some(r) = r {
+            let pr = r - jh * jh.dot(r);
+            for row in 0..3 {
+                for s in 0..3 {
+                    self.g[3 * row + s] -= pr[row] * b[s];
+                }
+                self.g[9 + row] -= pr[row];
+            }
+            self.g[12] -= m.dot(&pr);
+        }
+    }
+
+    /// `(Σ JᵀJ, Σ Jᵀ r)`.
+    fn finish(&self) -> (Mat13, Vec13) {
+        let mut a = Mat13::zeros();
+        for r in 0..3 {
+            for s in 0..3 {
+                for d in 0..3 {
+                    a[(3 * r + s, 3 * r + d)] = self.bb[(s, d)];
+                }
+                a[(3 * r + s, 9 + r)] = self.b[s];
+                a[(3 * r + s, 12)] = self.mb[(r, s)];
+            }
+            a[(9 + r, 9 + r)] = self.count;
+            a[(9 + r, 12)] = self.m[r];
+        }
+        a[(12, 12)] = self.mm;
+        let a = Mat13::from_fn(|i, j| {
+            let (lo, hi) = if i <= j { (i, j) } else { (j, i) };
+            a[(lo, hi)] - self.qq[lo][hi]
+        });
+        (a, Vec13::from_column_slice(&self.g))
+    }
 }
 
 /// The labelled samples, checked.
@@ -476,7 +595,7 @@ impl Problem {
 
     /// The projected cost `min_ψ Σ |r_i|²` at `p`, with the optimal headings
     /// written to `psi`; +∞ if not finite or `C` is singular.
-    fn cost(&self, p: &Vec13, psi: &mut [f64]) -> f64 {
+    fn cost(&self, p: &Vec13, psi: &mut [Heading]) -> f64 {
         let (c, x0, inclination) = unpack(p);
         let Some(t) = c.try_inverse() else {
             return f64::INFINITY;
@@ -488,10 +607,9 @@ impl Problem {
             let y = s.x - x0;
             let z = t * y;
             let start = (ci * z.dot(&s.v)).atan2(ci * z.dot(&s.u));
-            let h = solve_heading(&y, e, start);
+            let h = Heading::new(solve_heading(&y, e, start));
             *out = h;
-            let (sn, cs) = h.sin_cos();
-            cost += (y - e.a - e.p * cs - e.q * sn).norm_squared();
+            cost += (y - e.a - e.p * h.cos - e.q * h.sin).norm_squared();
         }
         if cost.is_finite() {
             cost
@@ -501,18 +619,16 @@ impl Problem {
     }
 
     /// `Σ J_iᵀ J_i` and `Σ J_iᵀ r_i` at `p` and headings `psi`.
-    fn normal_equations(&self, p: &Vec13, psi: &[f64]) -> (Mat13, Vec13) {
+    fn normal_equations(&self, p: &Vec13, psi: &[Heading]) -> (Mat13, Vec13) {
         let (c, x0, inclination) = unpack(p);
         let (si, ci) = inclination.sin_cos();
-        let mut a = Mat13::zeros();
-        let mut g = Vec13::zeros();
-        for (s, &h) in self.samples.iter().zip(psi) {
-            let (j, cb) = projected_jacobian(&c, &s.ellipse(&c, si, ci), inclination, s, h);
-            let r = s.x - cb - x0;
-            a += j.tr_mul(&j);
-            g += j.tr_mul(&r);
+        let mut acc = NormalAccumulator::new();
+        for (s, h) in self.samples.iter().zip(psi) {
+            let t = SampleTerms::new(&c, si, ci, s, h);
+            let r = s.x - t.cb - x0;
+            acc.add(&t, Some(&r));
         }
-        (a, g)
+        acc.finish()
     }
 }
 
@@ -704,7 +820,7 @@ pub fn refine_with_verticals(
             samples: samples.len(),
         });
     }
-    let mut out = Vec::new();
+    let mut out = Vec::with_capacity(verticals.iter().filter(|d| d.is_some()).count());
     let mut x_scale: f64 = 0.0;
     for (index, (x, d)) in samples.iter().zip(verticals).enumerate() {
         let Some(d) = d else { continue };
@@ -742,8 +858,8 @@ fn refine_problem(
     let n = problem.samples.len();
     let mut p = start_values(problem, offset0, correction0)?;
 
-    let mut psi = vec![0.0; n];
-    let mut psi_trial = vec![0.0; n];
+    let mut psi = vec![Heading::default(); n];
+    let mut psi_trial = vec![Heading::default(); n];
     let mut cost = problem.cost(&p, &mut psi);
     if !cost.is_finite() {
         return Err(Error::NotConverged {
@@ -819,17 +935,28 @@ fn refine_problem(
 
     // Normalise I into [−π/2, π/2]: (I, ψ) and (π − I, ψ + π) give the same b.
     let mut inclination = wrap_angle(p[12]);
-    if inclination.abs() > std::f64::consts::FRAC_PI_2 {
+    let flip = inclination.abs() > std::f64::consts::FRAC_PI_2;
+    if flip {
         inclination = wrap_angle(std::f64::consts::PI - inclination);
-        for h in &mut psi {
-            *h += std::f64::consts::PI;
-        }
     }
+    // `a` is at (p, ψ) already unless I changed (wrapping ψ by 2π does
+    // not change the model).
+    let recompute = inclination != p[12];
     p[12] = inclination;
-    for h in &mut psi {
-        *h = wrap_angle(*h);
+    let headings: Vec<f64> = psi
+        .iter()
+        .map(|h| {
+            wrap_angle(if flip {
+                h.psi + std::f64::consts::PI
+            } else {
+                h.psi
+            })
+        })
+        .collect();
+    if recompute {
+        let wrapped: Vec<Heading> = headings.iter().map(|&h| Heading::new(h)).collect();
+        a = problem.normal_equations(&p, &wrapped).0;
     }
-    let (a, _) = problem.normal_equations(&p, &psi);
     let (c, offset, _) = unpack(&p);
     let correction = c
         .try_inverse()
@@ -843,7 +970,7 @@ fn refine_problem(
         offset,
         inclination,
         correction,
-        headings: psi,
+        headings,
         sigma,
         covariance,
         iterations,
@@ -917,12 +1044,15 @@ pub fn cramer_rao(
         ));
     }
     let (si, ci) = inclination.sin_cos();
-    let mut a = Mat13::zeros();
+    let mut acc = NormalAccumulator::new();
     for (axis, &h) in axes.iter().zip(headings) {
         let sample = Sample::turn(Vector3::zeros(), axis.index());
-        let (j, _) = projected_jacobian(c, &sample.ellipse(c, si, ci), inclination, &sample, h);
-        a += j.tr_mul(&j);
+        acc.add(
+            &SampleTerms::new(c, si, ci, &sample, &Heading::new(h)),
+            None,
+        );
     }
+    let (a, _) = acc.finish();
     Ok(spd_inverse(&a)? * (sigma * sigma))
 }
 
@@ -1089,10 +1219,10 @@ mod tests {
         p[0] += 0.003;
         p[10] -= 0.002;
         p[12] += 0.01;
-        let mut psi = vec![0.0; n];
+        let mut psi = vec![Heading::default(); n];
         problem.cost(&p, &mut psi);
         let (_, g) = problem.normal_equations(&p, &psi);
-        let mut scratch = vec![0.0; n];
+        let mut scratch = vec![Heading::default(); n];
         for j in 0..N_GLOBALS {
             let h = 1e-6;
             let (mut pp, mut pm) = (p, p);
