@@ -1,8 +1,15 @@
-//! Criterion benchmarks of step 1: streaming accumulation of the normal
-//! equations, its 9 × 9 solve, and the batch QR fit (paper eq. 6–8).
+//! Criterion benchmarks of step 1 (paper eq. 6–8), as samples/s:
+//!
+//! - `accumulate`: the streaming power sums on one core (the SIMD kernel);
+//! - `accumulate_parallel`: the same split across every core
+//!   (`EllipsoidAccumulator::from_slice_parallel`; per core = total / cores);
+//! - `fit_auto`: accumulation and solve, what `fit_ellipsoid_auto` and
+//!   Python's `fit_ellipsoid` do;
+//! - `qr`: the batch column-pivoted QR of the m × 9 design (to 1e6);
+//! - `solve_normal_equations`: the 9 × 9 solve alone.
 
 use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
-use magcal_core::fit::{EllipsoidAccumulator, fit_ellipsoid};
+use magcal_core::fit::{EllipsoidAccumulator, fit_ellipsoid, fit_ellipsoid_auto};
 use std::hint::black_box;
 
 /// Deterministic points on a distorted ellipsoid with a little jitter.
@@ -43,7 +50,13 @@ fn bench(c: &mut Criterion) {
                 black_box(acc)
             })
         });
-        if n <= 100_000 {
+        group.bench_with_input(BenchmarkId::new("accumulate_parallel", n), &data, |b, d| {
+            b.iter(|| EllipsoidAccumulator::from_slice_parallel(black_box(d)).unwrap())
+        });
+        group.bench_with_input(BenchmarkId::new("fit_auto", n), &data, |b, d| {
+            b.iter(|| fit_ellipsoid_auto(black_box(d)).unwrap())
+        });
+        if n <= 1_000_000 {
             group.bench_with_input(BenchmarkId::new("qr", n), &data, |b, d| {
                 b.iter(|| fit_ellipsoid(black_box(d)).unwrap())
             });

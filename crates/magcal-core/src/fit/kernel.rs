@@ -24,7 +24,7 @@
 use pulp::{Arch, Simd, WithSimd};
 
 /// Samples per block (a multiple of every lane count).
-pub(crate) const BLOCK: usize = 512;
+pub(crate) const BLOCK: usize = 256;
 
 /// Power sums of degree 1..=4, in the monomial order of the accumulator.
 pub(crate) type Sums = [f64; 34];
