@@ -87,3 +87,28 @@ def test_log_bin_of_a_simulated_recording(tmp_path: Path, sim: magcal.Simulation
     # the CLI's reader labels the turns from the accelerometer and gyro
     cal = magcal.calibrate(log.mag, accel=log.accel, gyro=log.gyro, turns=log.turns)
     assert sim.truth.heading_error_deg(cal.offset, cal.matrix) < 1.0
+
+
+def test_calibrate_files_is_a_parallel_batch_in_order(tmp_path: Path, repo: Path) -> None:
+    sample = repo / "data" / "sample_three_turns.csv"
+    bad = tmp_path / "bad.csv"
+    bad.write_text("mx,my,mz\n0.1,0.2,0.3\n")
+    one = magcal.calibrate_files([sample])[0]
+    assert isinstance(one, magcal.Calibration)
+    log = magcal.read_log(sample)
+    direct = magcal.calibrate(log.mag, accel=log.accel, gyro=log.gyro, time=log.time, turns=log.turns)
+    assert one.method == direct.method
+    np.testing.assert_array_equal(one.matrix, direct.matrix)
+    out = magcal.calibrate_files([sample, bad, str(sample)], errors="return")
+    assert len(out) == 3
+    assert isinstance(out[0], magcal.Calibration) and isinstance(out[2], magcal.Calibration)
+    np.testing.assert_array_equal(out[0].offset, out[2].offset)
+    assert isinstance(out[1], magcal.InsufficientDataError)
+    with pytest.raises(magcal.InsufficientDataError) as info:
+        magcal.calibrate_files([sample, bad])
+    assert any("bad.csv" in n for n in getattr(info.value, "__notes__", []))
+    with pytest.raises(FileNotFoundError):
+        magcal.calibrate_files([tmp_path / "missing.bin"])
+    with pytest.raises(ValueError, match="errors"):
+        magcal.calibrate_files([sample], errors="ignore")
+    assert magcal.calibrate_files([]) == []

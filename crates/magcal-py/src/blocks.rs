@@ -179,6 +179,35 @@ pub fn fit_ellipsoid(
     Ok(PyEllipsoidFit { fit })
 }
 
+/// For the performance comparison (scripts/compare_performance.py): times
+/// ``fit_ellipsoid(x, solver=solver)`` ``repeats`` times *inside Rust* on
+/// the array's own buffer, GIL released, and returns each time in seconds,
+/// so that the Python call's overhead is the difference from timing the
+/// call itself. Not part of the API.
+#[pyfunction]
+#[pyo3(signature = (x, repeats, *, solver="auto"))]
+pub fn _time_fit_ellipsoid_in_rust(
+    py: Python<'_>,
+    x: &Bound<'_, PyAny>,
+    repeats: usize,
+    solver: &str,
+) -> PyResult<Vec<f64>> {
+    let s = self::solver(solver)?;
+    let a = f64_array(x, "x", Shape::Rows3)?;
+    let rows = a.rows()?;
+    py.detach(|| {
+        (0..repeats)
+            .map(|_| {
+                let t0 = std::time::Instant::now();
+                let fit = guarded(|| fit_ellipsoid_with(rows, s))?;
+                std::hint::black_box(fit);
+                Ok(t0.elapsed().as_secs_f64())
+            })
+            .collect::<Result<Vec<f64>, crate::errors::Failure>>()
+    })
+    .map_err(PyErr::from)
+}
+
 /// The upper-triangular Cholesky factor ``U`` with ``S = Uᵀ U`` and a
 /// positive diagonal (paper eq. 9, ``U = Lᵀ``).
 ///

@@ -60,6 +60,7 @@ fn _magcal(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<blocks::PyAngleStep>()?;
     m.add_class::<blocks::PyPaperResult>()?;
     m.add_function(wrap_pyfunction!(blocks::fit_ellipsoid, m)?)?;
+    m.add_function(wrap_pyfunction!(blocks::_time_fit_ellipsoid_in_rust, m)?)?;
     m.add_function(wrap_pyfunction!(blocks::cholesky_upper, m)?)?;
     m.add_function(wrap_pyfunction!(blocks::discrete_newton, m)?)?;
     m.add_function(wrap_pyfunction!(blocks::paper_step1, m)?)?;
