@@ -43,6 +43,7 @@ __all__ = [
     "AngleStepResult",
     "PaperResult",
     "fit_ellipsoid",
+    "_time_fit_ellipsoid_in_rust",
     "cholesky_upper",
     "discrete_newton",
     "paper_step1",
@@ -253,6 +254,8 @@ class EllipsoidFit:
     def mean_radius(self) -> float: ...
 
 def fit_ellipsoid(x: _ArrayLike, *, solver: str = "auto") -> EllipsoidFit: ...
+# For scripts/compare_performance.py only (not part of the API).
+def _time_fit_ellipsoid_in_rust(x: _ArrayLike, repeats: int, *, solver: str = "auto") -> list[float]: ...
 def cholesky_upper(s: _ArrayLike) -> _F64Array: ...
 
 @final

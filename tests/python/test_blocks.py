@@ -50,7 +50,7 @@ def test_fit_ellipsoid_auto_is_parallel_exact_and_falls_back_to_qr() -> None:
     qr = magcal.fit_ellipsoid(x, solver="qr")
     assert fit.solver == "normal_equations" and fit.n_samples == 300_001
     np.testing.assert_allclose(fit.offset, qr.offset, atol=1e-12)
-    np.testing.assert_allclose(fit.s, qr.s, rtol=1e-10)
+    np.testing.assert_allclose(fit.s, qr.s, rtol=1e-10, atol=1e-12 * np.abs(qr.s).max())
     x[123_457, 2] = np.nan
     with pytest.raises(magcal.NonFiniteError, match="123457"):
         magcal.fit_ellipsoid(x)

@@ -6,20 +6,26 @@ from __future__ import annotations
 import threading
 import time
 
-import pytest
 
 import magcal
 
 
 def test_calibrate_releases_the_gil(sim: magcal.Simulation) -> None:
-    # A long fit: the accelerometer method with a large bootstrap.
+    # One long fit: the paper's method with a bootstrap large enough that a
+    # single call takes at least 0.3 s on this machine (found by doubling).
+    runs = 64
+    while True:
+        t0 = time.perf_counter()
+        magcal.calibrate(sim.mag, turns=sim.turns, method="paper", bootstrap_runs=runs)
+        if time.perf_counter() - t0 >= 0.3 or runs >= 1 << 16:
+            break
+        runs *= 2
     done = threading.Event()
     spans: list[float] = []
 
     def work() -> None:
         t0 = time.perf_counter()
-        for _ in range(3):
-            magcal.calibrate(sim.mag, turns=sim.turns, method="paper", bootstrap_runs=64)
+        magcal.calibrate(sim.mag, turns=sim.turns, method="paper", bootstrap_runs=runs)
         spans.append(time.perf_counter() - t0)
         done.set()
 
@@ -31,10 +37,9 @@ def test_calibrate_releases_the_gil(sim: magcal.Simulation) -> None:
         time.sleep(0.001)
     th.join()
     duration = spans[0]
-    if duration < 0.3:
-        pytest.skip(f"the fit took only {duration:.2f} s: too short to tell")
+    assert duration >= 0.2, (duration, runs)
     gaps = [b - a for a, b in zip(ticks, ticks[1:])]
-    # With the GIL held for a whole fit, this thread would stall for the
+    # With the GIL held for the whole fit, this thread would stall for the
     # fit's duration; released, it runs every few milliseconds.
     assert len(ticks) > 20
     assert max(gaps) < duration / 10, (max(gaps), duration)
