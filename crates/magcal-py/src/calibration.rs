@@ -143,20 +143,7 @@ pub fn calibrate(
     functional: Option<&str>,
 ) -> PyResult<PyCalibration> {
     let method = Method::parse(method).map_err(CoreError)?;
-    let mut opts = Options::default();
-    if let Some(r) = robust {
-        opts.robust = r;
-    }
-    if let Some(n) = self::normalization(normalization)? {
-        opts.normalization = n;
-    }
-    if let Some(b) = bootstrap_runs {
-        opts.bootstrap_runs = b;
-    }
-    if let Some(f) = functional {
-        opts.paper.form =
-            magcal_core::methods::functional::FunctionalForm::parse(f).map_err(CoreError)?;
-    }
+    let opts = options(robust, normalization, bootstrap_runs, functional)?;
     let mag = f64_array(mag, "mag", Shape::Rows3)?;
     let accel = opt_rows(accel, "accel")?;
     let gyro = opt_rows(gyro, "gyro")?;
@@ -172,6 +159,31 @@ pub fn calibrate(
     input.turns = labels.as_deref();
     let cal = py.detach(|| guarded(|| core_calibrate(method, &input, &opts)))?;
     Ok(PyCalibration::new(cal))
+}
+
+/// The core's options from the keyword arguments of [`calibrate`] and
+/// [`calibrate_files`] (`None`: the default).
+fn options(
+    robust: Option<bool>,
+    normalization: Option<&Bound<'_, PyAny>>,
+    bootstrap_runs: Option<usize>,
+    functional: Option<&str>,
+) -> PyResult<Options> {
+    let mut opts = Options::default();
+    if let Some(r) = robust {
+        opts.robust = r;
+    }
+    if let Some(n) = self::normalization(normalization)? {
+        opts.normalization = n;
+    }
+    if let Some(b) = bootstrap_runs {
+        opts.bootstrap_runs = b;
+    }
+    if let Some(f) = functional {
+        opts.paper.form =
+            magcal_core::methods::functional::FunctionalForm::parse(f).map_err(CoreError)?;
+    }
+    Ok(opts)
 }
 
 /// Calibrates many logs (log.bin or CSV files) in parallel on every core,
@@ -219,20 +231,7 @@ pub fn calibrate_files(
         }
     };
     let method = Method::parse(method).map_err(CoreError)?;
-    let mut opts = Options::default();
-    if let Some(r) = robust {
-        opts.robust = r;
-    }
-    if let Some(n) = self::normalization(normalization)? {
-        opts.normalization = n;
-    }
-    if let Some(b) = bootstrap_runs {
-        opts.bootstrap_runs = b;
-    }
-    if let Some(f) = functional {
-        opts.paper.form =
-            magcal_core::methods::functional::FunctionalForm::parse(f).map_err(CoreError)?;
-    }
+    let opts = options(robust, normalization, bootstrap_runs, functional)?;
     let results: Vec<Result<Calibration, FileFailure>> = py.detach(|| {
         use rayon::prelude::*;
         paths
