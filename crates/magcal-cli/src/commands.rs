@@ -9,7 +9,6 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context as _, Result};
 use magcal_core::methods::{Options, calibrate as core_calibrate};
-use magcal_core::reduce::DEFAULT_MAX_BLOCKS;
 use magcal_core::simulate::{Distortion, EarthField, SimConfig, Simulation, Truth, simulate};
 use nalgebra::Vector3;
 
@@ -20,7 +19,7 @@ use crate::json::{
     AdisDoc, CalibrationDoc, FieldDoc, ModelDoc, ReductionDoc, TRUTH_SCHEMA, TruthCheck, TruthDoc,
     to_pretty,
 };
-use crate::log_input;
+use crate::log_input::{self, CalibrationInput, CalibrationInputError};
 use crate::report::{self, Context};
 use crate::sim_output;
 
@@ -153,38 +152,39 @@ struct Loaded {
 }
 
 fn load(path: &Path) -> Result<Loaded> {
-    let is_log = log_input::is_log_file(path).map_err(|source| InputError::Open {
-        path: path.to_path_buf(),
-        source,
+    // A log.bin is streamed: a long log is condensed into block means on
+    // the way in (magcal_core::reduce), so memory stays bounded.
+    let input = log_input::read_for_calibration(path).map_err(|e| match e {
+        CalibrationInputError::Open { path, source } => {
+            anyhow::Error::new(InputError::Open { path, source })
+        }
+        CalibrationInputError::Csv(e) => e.into(),
+        CalibrationInputError::Log(e) => e.into(),
     });
-    if is_log.with_context(|| format!("reading {}", path.display()))? {
-        // Streamed: a long log is condensed into block means on the way in
-        // (magcal_core::reduce), so memory stays bounded.
-        let l = log_input::read_path_reduced(path, DEFAULT_MAX_BLOCKS)
-            .with_context(|| format!("reading {}", path.display()))?;
-        let log = Some(l.summary());
-        let reduction = l.reduction_warning().map(|w| {
-            let doc = ReductionDoc {
-                records: l.records,
-                block: l.block,
-                blocks: l.samples.len(),
-            };
-            (doc, w)
-        });
-        Ok(Loaded {
-            samples: l.samples,
-            log,
-            reduction,
-        })
-    } else {
-        let samples =
-            csv_input::read_path(path).with_context(|| format!("reading {}", path.display()))?;
-        Ok(Loaded {
-            samples,
-            log: None,
-            reduction: None,
-        })
-    }
+    Ok(
+        match input.with_context(|| format!("reading {}", path.display()))? {
+            CalibrationInput::Log(l) => {
+                let reduction = l.reduction_warning().map(|w| {
+                    let doc = ReductionDoc {
+                        records: l.records,
+                        block: l.block,
+                        blocks: l.samples.len(),
+                    };
+                    (doc, w)
+                });
+                Loaded {
+                    log: Some(l.summary()),
+                    samples: l.samples,
+                    reduction,
+                }
+            }
+            CalibrationInput::Csv(samples) => Loaded {
+                samples,
+                log: None,
+                reduction: None,
+            },
+        },
+    )
 }
 
 /// One input's calibration: the report text and the JSON document.

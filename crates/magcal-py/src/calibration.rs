@@ -258,18 +258,17 @@ pub fn calibrate_files(
 /// Why one file of [`calibrate_files`] failed (turned into a Python
 /// exception with the GIL held).
 enum FileFailure {
-    Open(std::io::Error),
-    Bin(magcal_cli::logfile::LogError),
-    Csv(magcal_cli::csv_input::InputError),
+    Read(magcal_cli::log_input::CalibrationInputError),
     Calibrate(crate::errors::Failure),
 }
 
 impl FileFailure {
     fn into_py_err(self, py: Python<'_>, path: &std::path::Path) -> PyErr {
+        use magcal_cli::log_input::CalibrationInputError as E;
         let err: PyErr = match self {
-            FileFailure::Open(e) => e.into(),
-            FileFailure::Bin(e) => crate::errors::BinLogError(e).into(),
-            FileFailure::Csv(e) => crate::errors::CsvError(e).into(),
+            FileFailure::Read(E::Open { source, .. }) => source.into(),
+            FileFailure::Read(E::Log(e)) => crate::errors::BinLogError(e).into(),
+            FileFailure::Read(E::Csv(e)) => crate::errors::CsvError(e).into(),
             FileFailure::Calibrate(f) => f.into(),
         };
         let _ = err.value(py).call_method1(
@@ -285,18 +284,13 @@ fn calibrate_path(
     method: Method,
     opts: &Options,
 ) -> Result<Calibration, FileFailure> {
-    use magcal_cli::{csv_input, log_input};
-    let (samples, warning) = if log_input::is_log_file(path).map_err(FileFailure::Open)? {
-        let l = log_input::read_path_reduced(path, magcal_core::reduce::DEFAULT_MAX_BLOCKS)
-            .map_err(FileFailure::Bin)?;
-        let w = l.reduction_warning();
-        (l.samples, w)
-    } else {
-        (csv_input::read_path(path).map_err(FileFailure::Csv)?, None)
-    };
-    let mut cal = guarded(|| core_calibrate(method, &samples.input(), opts))
+    use magcal_cli::log_input::{CalibrationInput, read_for_calibration};
+    let input = read_for_calibration(path).map_err(FileFailure::Read)?;
+    let mut cal = guarded(|| core_calibrate(method, &input.samples().input(), opts))
         .map_err(FileFailure::Calibrate)?;
-    cal.warnings.extend(warning);
+    if let CalibrationInput::Log(l) = &input {
+        cal.warnings.extend(l.reduction_warning());
+    }
     Ok(cal)
 }
 

@@ -219,55 +219,30 @@ impl AdisModel {
     fn latch_sample(&mut self, k: u64) {
         let s = self.scenario.sample(k);
         let out = self.codes().apply(&Vector3::from(s.mag_gauss));
-        let mut over = false;
-        let mag = [0, 1, 2].map(|i| {
-            let c = (out[i] * adis16480::MAG_COUNTS_PER_GAUSS).round();
-            over |= out[i].abs() > 2.5;
-            c.clamp(f64::from(i16::MIN), f64::from(i16::MAX)) as i16 as u16
-        });
-        if over {
+        if out.iter().any(|v| v.abs() > 2.5) {
             self.flags |= adis16480::FLAG_OVER_RANGE;
         }
-        let wide = |v: f64, counts: f64| {
-            let c = (v * counts)
-                .round()
-                .clamp(f64::from(i32::MIN), f64::from(i32::MAX)) as i32;
-            let u = c as u32;
-            [(u & 0xFFFF) as u16, (u >> 16) as u16]
-        };
-        let accel = s.accel_g.map(|v| wide(v, adis16480::ACCEL_COUNTS_PER_G));
-        let gyro = s
-            .gyro_rad_s
-            .map(|v| wide(v.to_degrees(), adis16480::GYRO_COUNTS_PER_DPS));
+        let w =
+            adis16480::SampleWords::from_physical(out.into(), s.accel_g, s.gyro_rad_s, k as u16);
         use regs::*;
-        for (r, v) in [X_MAGN_OUT, Y_MAGN_OUT, Z_MAGN_OUT].into_iter().zip(mag) {
+        for (r, v) in [X_MAGN_OUT, Y_MAGN_OUT, Z_MAGN_OUT].into_iter().zip(w.magn) {
             self.set(r, v);
         }
-        for (i, (lo, hi)) in [
-            (X_ACCL_LOW, X_ACCL_OUT),
-            (Y_ACCL_LOW, Y_ACCL_OUT),
-            (Z_ACCL_LOW, Z_ACCL_OUT),
-        ]
-        .into_iter()
-        .enumerate()
-        {
-            self.set(lo, accel[i][0]);
-            self.set(hi, accel[i][1]);
-        }
-        for (i, (lo, hi)) in [
-            (X_GYRO_LOW, X_GYRO_OUT),
-            (Y_GYRO_LOW, Y_GYRO_OUT),
-            (Z_GYRO_LOW, Z_GYRO_OUT),
-        ]
-        .into_iter()
-        .enumerate()
-        {
-            self.set(lo, gyro[i][0]);
-            self.set(hi, gyro[i][1]);
+        let pairs = [
+            (X_ACCL_LOW, X_ACCL_OUT, w.accel[0]),
+            (Y_ACCL_LOW, Y_ACCL_OUT, w.accel[1]),
+            (Z_ACCL_LOW, Z_ACCL_OUT, w.accel[2]),
+            (X_GYRO_LOW, X_GYRO_OUT, w.gyro[0]),
+            (Y_GYRO_LOW, Y_GYRO_OUT, w.gyro[1]),
+            (Z_GYRO_LOW, Z_GYRO_OUT, w.gyro[2]),
+        ];
+        for (lo, hi, [l, h]) in pairs {
+            self.set(lo, l);
+            self.set(hi, h);
         }
         let temp = ((s.temp_c - adis16480::TEMP_OFFSET_C) / adis16480::TEMP_LSB_C).round() as i16;
         self.set(TEMP_OUT, temp as u16);
-        self.set(SEQ_CNT, k as u16);
+        self.set(SEQ_CNT, w.seq_cnt);
     }
 
     fn write_byte(&mut self, addr: u8, byte: u8) {
