@@ -110,9 +110,11 @@ pub fn is_disconnect<E: std::error::Error + 'static>(e: &DeviceError<E>) -> bool
         return false;
     };
     let any: &(dyn std::error::Error + 'static) = inner;
+    #[cfg(feature = "device")]
     if let Some(bp) = any.downcast_ref::<crate::device::buspirate::BusPirateError>() {
         return bp.is_disconnect();
     }
+    let _ = any;
     false
 }
 

@@ -230,6 +230,15 @@ pub struct CalibrateArgs {
     /// alignment, the turn labels).
     #[arg(long, value_name = "accel.json")]
     pub accel_cal: Option<PathBuf>,
+
+    /// Write the fleet table: one CSV row per input file (source, status,
+    /// sensor, method, offset, matrix, predicted heading error,
+    /// inclination, field strength, coverage, warnings, input hash; the
+    /// columns are listed in docs/cli.md). Files that failed get a row
+    /// with their error. A progress bar shows on stderr (when it is a
+    /// terminal) for batches.
+    #[arg(long, value_name = "summary.csv")]
+    pub summary: Option<PathBuf>,
 }
 
 /// Which sensor `magcal calibrate` calibrates.

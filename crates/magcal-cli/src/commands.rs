@@ -270,6 +270,10 @@ struct Loaded {
     log: Option<String>,
     reduction: Option<(ReductionDoc, String)>,
     flight: Option<Box<magcal_io::flight::FlightLog>>,
+    /// The SHA-256 of the input's bytes.
+    hash: magcal_io::provenance::InputHash,
+    /// The sensor's identity, when the input has one.
+    sensor: Option<magcal_io::provenance::SensorDoc>,
 }
 
 fn load(path: &Path, compass: Option<usize>) -> Result<Loaded> {
@@ -280,8 +284,9 @@ fn load(path: &Path, compass: Option<usize>) -> Result<Loaded> {
         compass,
         ..Default::default()
     };
-    let input = magcal_io::input::read_for_calibration_with(path, &opts)
+    let (input, hash) = magcal_io::provenance::read_for_calibration_hashed(path, &opts)
         .with_context(|| format!("reading {}", path.display()))?;
+    let sensor = magcal_io::provenance::SensorDoc::of_input(&input);
     anyhow::ensure!(
         compass.is_none() || matches!(input, CalibrationInput::Flight(_)),
         "--compass chooses a flight log's compass, but {} is not a flight log",
@@ -302,6 +307,8 @@ fn load(path: &Path, compass: Option<usize>) -> Result<Loaded> {
                 samples: l.samples,
                 reduction,
                 flight: None,
+                hash,
+                sensor,
             }
         }
         CalibrationInput::Csv(samples) => Loaded {
@@ -309,12 +316,16 @@ fn load(path: &Path, compass: Option<usize>) -> Result<Loaded> {
             log: None,
             reduction: None,
             flight: None,
+            hash,
+            sensor,
         },
         CalibrationInput::Flight(f) => Loaded {
             log: Some(f.summary()),
             samples: f.samples.clone(),
             reduction: None,
             flight: Some(f),
+            hash,
+            sensor,
         },
     })
 }
@@ -331,6 +342,8 @@ fn calibrate_file(path: &Path, args: &CalibrateArgs, truth: Option<&Truth>) -> R
         log,
         reduction,
         flight,
+        hash,
+        sensor,
     } = load(path, args.compass)?;
     let is_log = log.is_some();
     if let Some(p) = &args.accel_cal {
@@ -381,6 +394,8 @@ fn calibrate_file(path: &Path, args: &CalibrateArgs, truth: Option<&Truth>) -> R
     doc.adis16480 = adis.as_ref().map(AdisDoc::from_correction);
     doc.reduction = reduction;
     doc.flight_log = flight.as_ref().map(|f| f.doc());
+    doc.provenance = Some(crate::batch::provenance(args, &opts, hash));
+    doc.sensor = sensor;
     if let Some(p) = &args.plot {
         let opts = crate::plot::FigureOptions {
             method: doc.method.clone(),
@@ -412,11 +427,20 @@ fn calibrate_file(path: &Path, args: &CalibrateArgs, truth: Option<&Truth>) -> R
 pub fn calibrate(args: &CalibrateArgs) -> Result<()> {
     // Read the truth first: a wrong path should not cost a calibration.
     if args.sensor == crate::cli::SensorArg::Accel {
+        anyhow::ensure!(
+            args.summary.is_none(),
+            "--summary is a table of magnetometer calibrations: not with --sensor accel"
+        );
         return calibrate_accel(args);
     }
     let truth = args.truth.as_deref().map(read_truth).transpose()?;
     if let [path] = args.files.as_slice() {
-        let Outcome { text, doc } = calibrate_file(path, args, truth.as_ref())?;
+        let outcome = calibrate_file(path, args, truth.as_ref());
+        if let Some(s) = &args.summary {
+            let row = outcome.as_ref().map(|o| &o.doc).map_err(render_error);
+            crate::batch::write_summary(s, &[(path.display().to_string(), row)])?;
+        }
+        let Outcome { text, doc } = outcome?;
         return emit(&args.json, text.as_bytes(), doc.to_json_pretty().as_bytes());
     }
     anyhow::ensure!(
@@ -424,11 +448,29 @@ pub fn calibrate(args: &CalibrateArgs) -> Result<()> {
         "--plot and --truth take one input file; calibrate the files one at a time to use them"
     );
     use rayon::prelude::*;
+    let progress = crate::batch::Progress::new(args.files.len());
     let outcomes: Vec<Result<Outcome>> = args
         .files
         .par_iter()
-        .map(|p| calibrate_file(p, args, None))
+        .map(|p| {
+            let r = calibrate_file(p, args, None);
+            progress.inc();
+            r
+        })
         .collect();
+    progress.finish();
+    if let Some(s) = &args.summary {
+        let rows: Vec<_> = args
+            .files
+            .iter()
+            .zip(&outcomes)
+            .map(|(p, o)| {
+                let row = o.as_ref().map(|o| &o.doc).map_err(render_error);
+                (p.display().to_string(), row)
+            })
+            .collect();
+        crate::batch::write_summary(s, &rows)?;
+    }
     let mut text = String::new();
     let mut docs = Vec::new();
     let mut first_err = None;

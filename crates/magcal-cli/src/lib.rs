@@ -21,19 +21,27 @@
 //! - [`capture`] — the capture loop.
 //! - [`emulator`] — a Bus Pirate and ADIS16480 on a pseudo-terminal.
 //! - [`export_cli`] — `magcal export` and `magcal apply`.
-//! - [`commands`], [`device_commands`] — what each subcommand does, and the
+//! - [`batch`] — provenance, the progress bar and the `--summary` table
+//!   of a batch.
+//! - [`entry`] — `main`: parse, dispatch, the exit code (shared by the
+//!   binary and the Python package's `magcal` command).
+//! - [`commands`], `device_commands` — what each subcommand does, and the
 //!   exit codes.
 //!
 //! The user-facing references are `docs/cli.md`, `docs/device.md` and
 //! `docs/log-format.md`.
 
 pub mod accel_cli;
+pub mod batch;
 pub mod capture;
 pub mod cli;
 pub mod commands;
 pub mod device;
+#[cfg(feature = "device")]
 pub mod device_commands;
+#[cfg(feature = "device")]
 pub mod emulator;
+pub mod entry;
 pub mod export_cli;
 pub mod guide;
 pub mod report;

@@ -24,6 +24,7 @@
 
 pub mod accel_cal;
 pub mod calibration;
+pub mod condense;
 pub mod compare;
 pub mod coverage;
 pub mod error;

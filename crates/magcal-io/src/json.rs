@@ -76,6 +76,15 @@ pub struct CalibrationDoc {
     /// correction was undone; absent for other inputs.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub flight_log: Option<crate::flight::FlightLogDoc>,
+    /// Where the calibration came from: the magcal version, the options,
+    /// a hash of the input (`crate::provenance`); absent in documents
+    /// written before it existed.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub provenance: Option<crate::provenance::ProvenanceDoc>,
+    /// The sensor's identity when the input carries one (an ADIS16480's
+    /// serial number, a flight log's device id); absent otherwise.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub sensor: Option<crate::provenance::SensorDoc>,
 }
 
 /// A log condensed into block means (`magcal_core::reduce`).
@@ -322,6 +331,8 @@ impl CalibrationDoc {
             source: None,
             reduction: None,
             flight_log: None,
+            provenance: None,
+            sensor: None,
         }
     }
 

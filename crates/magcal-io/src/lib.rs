@@ -36,8 +36,10 @@ pub mod json;
 pub mod log_input;
 pub mod logfile;
 pub mod plot;
+pub mod provenance;
 pub mod px4;
 pub mod sim_output;
+pub mod summary;
 pub mod ulog;
 
 pub use error::Error;

@@ -15,5 +15,6 @@
 
 pub mod adis16480;
 pub mod bus;
+#[cfg(feature = "device")]
 pub mod buspirate;
 pub use magcal_io::adis16480::correction;
