@@ -19,6 +19,8 @@ while the Rust core fits.
 
 Modules:
     magcal.paper: the paper's pipeline step by step.
+    magcal.fleet: a table of calibrations (:func:`to_frame`, pandas) and
+        batches of logs on a Dask cluster (``magcal.fleet.calibrate_paths``).
     magcal.plot: figures (needs the ``plot`` extra: ``pip install .[plot]``).
 
 Errors are subclasses of :class:`MagcalError`: :class:`RefusedError` when
@@ -32,7 +34,7 @@ from __future__ import annotations
 
 from typing import Any
 
-from . import paper
+from . import fleet, paper
 from ._magcal import (
     AngleStepResult,
     Calibration,
@@ -70,11 +72,14 @@ from ._magcal import (
     rotation_from_angles,
     simulate,
 )
+from .fleet import to_frame
 
 __all__ = [
     # calibrating
     "calibrate",
     "calibrate_files",
+    "to_frame",
+    "fleet",
     "Calibration",
     "Step",
     "Quality",

@@ -40,6 +40,7 @@ __all__ = [
     "calibrate",
     "calibrate_files",
     "_calibration_from_json",
+    "_cli_main",
     "EllipsoidFit",
     "NewtonOptions",
     "NewtonResult",
@@ -242,9 +243,11 @@ def calibrate(
     normalization: Union[str, float, None] = None,
     bootstrap_runs: Optional[int] = None,
     functional: Optional[str] = None,
+    condense: Optional[int] = None,
 ) -> Calibration: ...
+def _cli_main(argv: Sequence[Union[str, os.PathLike[str]]]) -> int: ...
 def calibrate_files(
-    paths: Sequence[_Path],
+    paths: Sequence[Union[_Path, Any]],
     *,
     method: str = "auto",
     robust: Optional[bool] = None,
@@ -252,6 +255,7 @@ def calibrate_files(
     bootstrap_runs: Optional[int] = None,
     functional: Optional[str] = None,
     errors: str = "raise",
+    progress: Optional[Any] = None,
 ) -> list[Union[Calibration, BaseException]]: ...
 
 # ---------------------------------------------------------------------------

@@ -124,9 +124,17 @@ pub fn normalization_or(
 ///         0 for none).
 ///     functional: 'range' (the paper's eq. 11, default) or 'variance' —
 ///         the functional J of the paper's steps 2 and 3.
+///     condense: arrays longer than this many samples (default 32768) are
+///         a recording averaged in blocks of consecutive samples first, as
+///         a long log.bin is, when they are one: only when neighbouring
+///         samples are less than 2 degrees apart, never across a change of
+///         turn label (``magcal_core::condense``; docs/performance.md). The
+///         result then says so: a warning, and the document's
+///         ``reduction`` (``to_json()``). 0: never condense.
 ///
 /// Returns:
-///     Calibration: ``x_c = matrix @ (x - offset)``.
+///     Calibration: ``x_c = matrix @ (x - offset)``; its document
+///     (``to_json()``) has a ``provenance`` with the SHA-256 of the samples.
 ///
 /// Raises:
 ///     InsufficientDataError, DegenerateDataError, NonFiniteError,
@@ -138,7 +146,7 @@ pub fn normalization_or(
 ///
 /// The GIL is released while the core works.
 #[pyfunction]
-#[pyo3(signature = (mag, *, accel=None, gyro=None, turns=None, time=None, method="auto", robust=None, normalization=None, bootstrap_runs=None, functional=None))]
+#[pyo3(signature = (mag, *, accel=None, gyro=None, turns=None, time=None, method="auto", robust=None, normalization=None, bootstrap_runs=None, functional=None, condense=None))]
 #[allow(clippy::too_many_arguments)]
 pub fn calibrate(
     py: Python<'_>,
@@ -152,6 +160,7 @@ pub fn calibrate(
     normalization: Option<&Bound<'_, PyAny>>,
     bootstrap_runs: Option<usize>,
     functional: Option<&str>,
+    condense: Option<usize>,
 ) -> PyResult<PyCalibration> {
     let method = Method::parse(method).map_err(CoreError)?;
     let opts = options(robust, normalization, bootstrap_runs, functional)?;
@@ -168,8 +177,30 @@ pub fn calibrate(
     input.gyro = gyro.as_ref().map(|a| a.rows()).transpose()?;
     input.time = time.as_ref().map(|a| a.flat()).transpose()?;
     input.turns = labels.as_deref();
-    let cal = crate::errors::detach_interruptible(py, || core_calibrate(method, &input, &opts))?;
-    Ok(PyCalibration::new(cal))
+    let copts = magcal_core::condense::CondenseOptions {
+        max_samples: condense.unwrap_or(magcal_core::condense::DEFAULT_MAX_SAMPLES),
+        ..Default::default()
+    };
+    let (cal, condensed, hash) = crate::errors::detach_interruptible(py, || {
+        let hash = magcal_io::provenance::samples_hash(input.mag, input.accel, input.gyro);
+        let condensed = magcal_core::condense::condense(&input, &copts);
+        let used = condensed.as_ref().map_or(input, |c| c.input());
+        let mut cal = core_calibrate(method, &used, &opts)?;
+        if let Some(c) = &condensed {
+            cal.warnings.push(c.warning());
+        }
+        Ok((cal, condensed, hash))
+    })?;
+    let mut out = PyCalibration::new(cal);
+    let mut o = magcal_io::provenance::core_options(method, &opts);
+    o.insert("condense".into(), serde_json::json!(copts.max_samples));
+    out.doc.provenance = Some(magcal_io::provenance::ProvenanceDoc::new(o, Some(hash)));
+    out.doc.reduction = condensed.map(|c| magcal_io::json::ReductionDoc {
+        records: c.samples as u64,
+        block: c.block,
+        blocks: c.mag.len(),
+    });
+    Ok(out)
 }
 
 /// The core's options from the keyword arguments of [`calibrate`] and
@@ -202,15 +233,25 @@ fn options(
 /// fleet pipeline. Each file is read as ``magcal calibrate`` reads it (a
 /// long log.bin is streamed and condensed into block means, so memory
 /// stays bounded) and calibrated with the same options as
-/// :func:`calibrate`.
+/// :func:`calibrate`. Each result's document (``to_json()``) has the
+/// CLI's ``source``, ``provenance`` (with the SHA-256 of the file's bytes),
+/// ``sensor``, ``reduction`` and ``flight_log``.
 ///
 /// Args:
-///     paths: the files (str or os.PathLike), any number.
+///     paths: the files: str or os.PathLike, or binary file-like objects
+///         (anything with ``read()`` returning bytes — e.g. what
+///         ``fsspec.open(url).open()`` returns; read whole, with the GIL,
+///         before the calibrations start). Any number.
 ///     method, robust, normalization, bootstrap_runs, functional: as for
 ///         :func:`calibrate`.
 ///     errors: 'raise' (default): raise the first file's error (in the order
 ///         given) after all have run; 'return': put the exception in that
 ///         file's place in the list instead.
+///     progress: None, a callable ``progress(done, total)`` called as each
+///         file finishes (from the calibrating threads, with the GIL), or a
+///         tqdm-like object whose ``update(1)`` is called instead (e.g.
+///         ``tqdm(total=len(paths))``). An exception it raises stops the
+///         batch and is raised.
 ///
 /// Returns:
 ///     list: one :class:`Calibration` (or, with ``errors='return'``, an
@@ -220,17 +261,18 @@ fn options(
 ///     OSError, LogFormatError, MagcalError: as :func:`read_log` and
 ///         :func:`calibrate`, for the first file that failed.
 #[pyfunction]
-#[pyo3(signature = (paths, *, method="auto", robust=None, normalization=None, bootstrap_runs=None, functional=None, errors="raise"))]
+#[pyo3(signature = (paths, *, method="auto", robust=None, normalization=None, bootstrap_runs=None, functional=None, errors="raise", progress=None))]
 #[allow(clippy::too_many_arguments)]
 pub fn calibrate_files(
     py: Python<'_>,
-    paths: Vec<std::path::PathBuf>,
+    paths: Vec<Bound<'_, PyAny>>,
     method: &str,
     robust: Option<bool>,
     normalization: Option<&Bound<'_, PyAny>>,
     bootstrap_runs: Option<usize>,
     functional: Option<&str>,
     errors: &str,
+    progress: Option<Bound<'_, PyAny>>,
 ) -> PyResult<Vec<Py<PyAny>>> {
     let raise = match errors {
         "raise" => true,
@@ -243,32 +285,64 @@ pub fn calibrate_files(
     };
     let method = Method::parse(method).map_err(CoreError)?;
     let opts = options(robust, normalization, bootstrap_runs, functional)?;
-    let results: Vec<Result<Calibration, FileFailure>> =
+    let sources = paths
+        .iter()
+        .enumerate()
+        .map(|(i, p)| FileSource::from_py(p, i))
+        .collect::<PyResult<Vec<_>>>()?;
+    let total = sources.len();
+    let progress = progress.filter(|p| !p.is_none()).map(|p| {
+        let tqdm = p.hasattr("update").unwrap_or(false);
+        (p.unbind(), tqdm)
+    });
+    let done = std::sync::atomic::AtomicUsize::new(0);
+    let progress_err: std::sync::Mutex<Option<PyErr>> = std::sync::Mutex::new(None);
+    let results: Vec<Result<PyCalibration, FileFailure>> =
         crate::errors::detach_cancellable(py, |cancel| {
             use rayon::prelude::*;
             use std::sync::atomic::Ordering;
-            paths
+            sources
                 .par_iter()
-                .map(|p| {
+                .map(|src| {
                     if cancel.load(Ordering::Relaxed) {
                         return Err(FileFailure::Calibrate(crate::errors::Failure::Core(
                             magcal_core::Error::Interrupted,
                         )));
                     }
                     let flag = cancel.clone();
-                    magcal_core::interrupt::with_check(
+                    let r = magcal_core::interrupt::with_check(
                         move || flag.load(Ordering::Relaxed),
-                        || calibrate_path(p, method, &opts),
-                    )
+                        || calibrate_source(src, method, &opts),
+                    );
+                    let n = done.fetch_add(1, Ordering::Relaxed) + 1;
+                    if let Some((cb, tqdm)) = &progress {
+                        let called = Python::attach(|py| {
+                            if *tqdm {
+                                cb.call_method1(py, "update", (1,)).map(drop)
+                            } else {
+                                cb.call1(py, (n, total)).map(drop)
+                            }
+                        });
+                        if let Err(e) = called {
+                            cancel.store(true, Ordering::Relaxed);
+                            if let Ok(mut slot) = progress_err.lock() {
+                                slot.get_or_insert(e);
+                            }
+                        }
+                    }
+                    r
                 })
                 .collect()
         })?;
+    if let Some(e) = progress_err.into_inner().ok().flatten() {
+        return Err(e);
+    }
     let mut out = Vec::with_capacity(results.len());
-    for (path, r) in paths.iter().zip(results) {
+    for (src, r) in sources.iter().zip(results) {
         match r {
-            Ok(cal) => out.push(Py::new(py, PyCalibration::new(cal))?.into_any()),
+            Ok(cal) => out.push(Py::new(py, cal)?.into_any()),
             Err(f) => {
-                let err = f.into_py_err(py, path);
+                let err = f.into_py_err(py, &src.name);
                 if raise {
                     return Err(err);
                 }
@@ -279,6 +353,61 @@ pub fn calibrate_files(
     Ok(out)
 }
 
+/// One input of [`calibrate_files`]: a path, or the bytes of a file-like
+/// object.
+struct FileSource {
+    /// The path, or the object's `path` / `name` attribute (`<stream N>`
+    /// without one).
+    name: String,
+    /// The path to read, for a path.
+    path: Option<std::path::PathBuf>,
+    /// The bytes read, for a file-like object.
+    bytes: Vec<u8>,
+}
+
+impl FileSource {
+    fn from_py(obj: &Bound<'_, PyAny>, index: usize) -> PyResult<Self> {
+        if obj.hasattr("read")? {
+            let data = obj.call_method0("read")?;
+            let bytes: Vec<u8> = data
+                .cast::<pyo3::types::PyBytes>()
+                .map_err(|_| {
+                    PyTypeError::new_err(format!(
+                        "paths[{index}].read() returned {}, not bytes: open the file in binary mode ('rb')",
+                        data.get_type().name().map(|n| n.to_string()).unwrap_or_default()
+                    ))
+                })?
+                .as_bytes()
+                .to_vec();
+            let name = ["path", "name"]
+                .iter()
+                .find_map(|a| {
+                    obj.getattr(*a)
+                        .ok()
+                        .filter(|v| !v.is_none())
+                        .and_then(|v| v.str().ok().map(|s| s.to_string()))
+                })
+                .unwrap_or_else(|| format!("<stream {index}>"));
+            return Ok(FileSource {
+                name,
+                path: None,
+                bytes,
+            });
+        }
+        let path: std::path::PathBuf = obj.extract().map_err(|_| {
+            PyTypeError::new_err(format!(
+                "paths[{index}] must be a str, an os.PathLike or a binary file-like object, not {}",
+                obj.get_type().name().map(|n| n.to_string()).unwrap_or_default()
+            ))
+        })?;
+        Ok(FileSource {
+            name: path.display().to_string(),
+            path: Some(path),
+            bytes: Vec::new(),
+        })
+    }
+}
+
 /// Why one file of [`calibrate_files`] failed (turned into a Python
 /// exception with the GIL held).
 enum FileFailure {
@@ -287,7 +416,7 @@ enum FileFailure {
 }
 
 impl FileFailure {
-    fn into_py_err(self, py: Python<'_>, path: &std::path::Path) -> PyErr {
+    fn into_py_err(self, py: Python<'_>, name: &str) -> PyErr {
         use magcal_io::log_input::CalibrationInputError as E;
         let err: PyErr = match self {
             FileFailure::Read(E::Open { source, .. }) => source.into(),
@@ -296,25 +425,50 @@ impl FileFailure {
             FileFailure::Read(e) => crate::errors::IoError(e).into(),
             FileFailure::Calibrate(f) => f.into(),
         };
-        let _ = err.value(py).call_method1(
-            "add_note",
-            (format!("while calibrating {}", path.display()),),
-        );
+        let _ = err
+            .value(py)
+            .call_method1("add_note", (format!("while calibrating {name}"),));
         err
     }
 }
 
-fn calibrate_path(
-    path: &std::path::Path,
+/// Reads and calibrates one input, with the document the CLI writes for it
+/// (source, provenance, sensor, reduction, flight log).
+fn calibrate_source(
+    src: &FileSource,
     method: Method,
     opts: &Options,
-) -> Result<Calibration, FileFailure> {
-    use magcal_io::log_input::read_for_calibration;
-    let input = read_for_calibration(path).map_err(FileFailure::Read)?;
+) -> Result<PyCalibration, FileFailure> {
+    use magcal_io::input::{CalibrationInput, ReadOptions};
+    use magcal_io::provenance::{SensorDoc, read_for_calibration_hashed, read_stream_hashed};
+    let ropts = ReadOptions::default();
+    let (input, hash) = match &src.path {
+        Some(p) => read_for_calibration_hashed(p, &ropts),
+        None => read_stream_hashed(src.bytes.as_slice(), &ropts),
+    }
+    .map_err(FileFailure::Read)?;
     let mut cal = guarded(|| core_calibrate(method, &input.samples().input(), opts))
         .map_err(FileFailure::Calibrate)?;
     cal.warnings.extend(input.warnings());
-    Ok(cal)
+    let mut out = PyCalibration::new(cal);
+    out.doc.source = Some(src.name.clone());
+    out.doc.provenance = Some(magcal_io::provenance::ProvenanceDoc::new(
+        magcal_io::provenance::core_options(method, opts),
+        Some(hash),
+    ));
+    out.doc.sensor = SensorDoc::of_input(&input);
+    match &input {
+        CalibrationInput::Log(l) if l.block > 1 => {
+            out.doc.reduction = Some(magcal_io::json::ReductionDoc {
+                records: l.records,
+                block: l.block,
+                blocks: l.samples.len(),
+            });
+        }
+        CalibrationInput::Flight(f) => out.doc.flight_log = Some(f.doc()),
+        _ => {}
+    }
+    Ok(out)
 }
 
 fn param_to_py<'py>(py: Python<'py>, v: &ParamValue) -> PyResult<Bound<'py, PyAny>> {

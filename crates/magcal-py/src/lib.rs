@@ -17,6 +17,8 @@
 //!   paper's steps one at a time.
 //! - [`io`] — `read_log()` (CSV and log.bin).
 //! - [`sim`] — `simulate()`.
+//! - [`cli_entry`] — the `magcal` console command (`magcal._cli`): the
+//!   CLI's code, without the device stack.
 //! - [`plotting`] — the data behind `magcal.plot` and the SVG figure.
 //!
 //! Long computations release the GIL (`Python::detach`); panics never reach
@@ -24,6 +26,7 @@
 
 pub mod blocks;
 pub mod calibration;
+pub mod cli_entry;
 pub mod convert;
 pub mod errors;
 mod fmt;
@@ -82,5 +85,6 @@ fn _magcal(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(plotting::judge_coverage, m)?)?;
     m.add_function(wrap_pyfunction!(plotting::residuals, m)?)?;
     m.add_function(wrap_pyfunction!(_input_copied, m)?)?;
+    m.add_function(wrap_pyfunction!(cli_entry::_cli_main, m)?)?;
     Ok(())
 }
