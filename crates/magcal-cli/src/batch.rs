@@ -46,9 +46,9 @@ impl Progress {
     /// A bar for `n` files.
     pub fn new(n: usize) -> Self {
         let bar = ProgressBar::with_draw_target(Some(n as u64), ProgressDrawTarget::hidden());
-        if let Ok(style) =
-            ProgressStyle::with_template("calibrating {bar:30} {pos}/{len} files, {elapsed} ({eta} left)")
-        {
+        if let Ok(style) = ProgressStyle::with_template(
+            "calibrating {bar:30} {pos}/{len} files, {elapsed} ({eta} left)",
+        ) {
             bar.set_style(style);
         }
         Progress {
@@ -78,7 +78,10 @@ impl Progress {
 ///
 /// # Errors
 /// A failed write.
-pub fn write_summary(path: &Path, rows: &[(String, Result<&CalibrationDoc, String>)]) -> Result<()> {
+pub fn write_summary(
+    path: &Path,
+    rows: &[(String, Result<&CalibrationDoc, String>)],
+) -> Result<()> {
     let rows: Vec<Vec<String>> = rows
         .iter()
         .map(|(src, r)| magcal_io::summary::row(src, r.as_ref().map_err(|e| e.as_str()).copied()))

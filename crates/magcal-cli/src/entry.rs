@@ -46,7 +46,10 @@ pub fn run(cli: &Cli) -> anyhow::Result<()> {
         #[cfg(feature = "device")]
         Command::Emulate(args) => crate::device_commands::emulate(args),
         #[cfg(not(feature = "device"))]
-        Command::Capture(_) | Command::Write(_) | Command::ReadRegisters(_) | Command::Emulate(_) => {
+        Command::Capture(_)
+        | Command::Write(_)
+        | Command::ReadRegisters(_)
+        | Command::Emulate(_) => {
             anyhow::bail!(NO_DEVICE)
         }
     }

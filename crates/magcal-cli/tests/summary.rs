@@ -104,7 +104,9 @@ fn a_batch_writes_one_row_per_file_in_the_documented_columns() {
         let v: f64 = ok[col(&format!("offset_{a}"))].parse().unwrap();
         assert_eq!(v, d["offset"][i].as_f64().unwrap());
         for j in 0..3 {
-            let m: f64 = ok[col(&format!("matrix_{}{}", i + 1, j + 1))].parse().unwrap();
+            let m: f64 = ok[col(&format!("matrix_{}{}", i + 1, j + 1))]
+                .parse()
+                .unwrap();
             assert_eq!(m, d["matrix"][i][j].as_f64().unwrap());
         }
     }

@@ -172,7 +172,10 @@ pub fn condense(input: &Input<'_>, opts: &CondenseOptions) -> Option<Condensed> 
     }
     let k_need = n.div_ceil(opts.max_samples);
     let limit = opts.max_block_angle_deg.to_radians();
-    let steps: Vec<f64> = mag.windows(2).map(|w| dist(&w[0], &w[1]) / radius).collect();
+    let steps: Vec<f64> = mag
+        .windows(2)
+        .map(|w| dist(&w[0], &w[1]) / radius)
+        .collect();
     // The squared distance between samples `lag` apart over the radius²,
     // 90th percentile (of at most 65 536 pairs): the true chord² plus the
     // noise (6σ²/r², the same at every lag).

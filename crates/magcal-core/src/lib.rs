@@ -24,8 +24,8 @@
 
 pub mod accel_cal;
 pub mod calibration;
-pub mod condense;
 pub mod compare;
+pub mod condense;
 pub mod coverage;
 pub mod error;
 pub mod export;

@@ -316,7 +316,8 @@ mod tests {
         assert_eq!(s.id, "adis16480:serial:1234");
         assert_eq!(s.serial_number, Some(1234));
         assert_eq!(s.prod_id, Some(crate::adis16480::PROD_ID_ADIS16480));
-        let (input, _) = read_stream_hashed(log_bin(0).as_slice(), &ReadOptions::default()).unwrap();
+        let (input, _) =
+            read_stream_hashed(log_bin(0).as_slice(), &ReadOptions::default()).unwrap();
         assert_eq!(SensorDoc::of_input(&input), None);
     }
 

@@ -397,7 +397,10 @@ impl FileSource {
         let path: std::path::PathBuf = obj.extract().map_err(|_| {
             PyTypeError::new_err(format!(
                 "paths[{index}] must be a str, an os.PathLike or a binary file-like object, not {}",
-                obj.get_type().name().map(|n| n.to_string()).unwrap_or_default()
+                obj.get_type()
+                    .name()
+                    .map(|n| n.to_string())
+                    .unwrap_or_default()
             ))
         })?;
         Ok(FileSource {
