@@ -207,7 +207,7 @@ def test_long_arrays_are_condensed_and_say_so() -> None:
     fast = magcal.calibrate(sim.mag, turns=sim.turns, method="paper", bootstrap_runs=0)
     d = doc(fast)
     assert d["reduction"]["records"] == len(sim.mag)
-    assert d["reduction"]["block"] == 19  # ceil(600 000 / 32 768)
+    assert d["reduction"]["block"] == -(-len(sim.mag) // 32_768)  # what 32 768 blocks need
     assert d["reduction"]["blocks"] == fast.n_samples
     assert fast.n_samples <= 32_768 + 3
     assert any("averaged in blocks" in w for w in fast.warnings)

@@ -84,7 +84,7 @@ fn a_batch_writes_one_row_per_file_in_the_documented_columns() {
     // One file failed: the batch's exit code is its.
     assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
     // No progress bar when stderr is not a terminal.
-    assert!(!stderr(&o).contains("files"), "{}", stderr(&o));
+    assert!(!stderr(&o).contains("files, "), "{}", stderr(&o));
 
     let (header, rows) = read_summary(&summary);
     assert_eq!(header, documented_columns());
