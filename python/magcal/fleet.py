@@ -150,7 +150,7 @@ def to_frame(
     Numbers are float64 (NaN where a calibration has no such figure, and on
     the rows of errors); ``n_samples``, ``condensed_block`` and
     ``n_warnings`` are nullable integers (``Int64``), the text columns
-    strings or None. ``df.to_parquet(path)`` writes it (with pyarrow
+    strings, missing ones NaN or None (pandas' choice). ``df.to_parquet(path)`` writes it (with pyarrow
     installed).
 
     Args:

@@ -80,7 +80,7 @@ def test_to_frame_has_the_summary_columns(sample: Path, tmp_path: Path) -> None:
     ok, err = df.iloc[0], df.iloc[1]
     cal = cals[0]
     assert isinstance(cal, magcal.Calibration)
-    assert ok["source"] == str(sample) and ok["status"] == "ok" and ok["error"] is None
+    assert ok["source"] == str(sample) and ok["status"] == "ok" and pd.isna(ok["error"])
     assert ok["method"] == cal.method
     np.testing.assert_array_equal([ok["offset_x"], ok["offset_y"], ok["offset_z"]], cal.offset)
     np.testing.assert_array_equal(
