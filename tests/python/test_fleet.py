@@ -213,11 +213,15 @@ def test_long_arrays_are_condensed_and_say_so() -> None:
     assert any("averaged in blocks" in w for w in fast.warnings)
     assert "reduction" not in doc(full)
     assert d["provenance"]["options"]["condense"] == 32_768
-    # The same calibration, to a small fraction of the noise's effect: the
-    # heading error against the truth moves by less than 0.01 degrees.
+    # The same calibration in meaning, and no worse: the paper's range
+    # functional (max - min of the held component) sees the noise's
+    # extremes, which block means shrink, so the condensed calibration is
+    # closer to the truth (measured, seed 3: heading error 0.026 deg against
+    # 0.240 deg with every sample; offset 3.4e-5 against 3.3e-4 from it).
     t = sim.truth
-    assert abs(t.heading_error_deg(fast.offset, fast.matrix) - t.heading_error_deg(full.offset, full.matrix)) < 0.01
-    np.testing.assert_allclose(fast.offset, full.offset, atol=2e-4)
+    assert t.heading_error_deg(fast.offset, fast.matrix) <= t.heading_error_deg(full.offset, full.matrix) + 0.01
+    truth_offset = np.asarray(t.offset)
+    assert np.abs(fast.offset - truth_offset).max() <= np.abs(full.offset - truth_offset).max() + 5e-5
     # Shuffled samples are not a recording: not condensed.
     rng = np.random.default_rng(0)
     order = rng.permutation(len(sim.mag))
