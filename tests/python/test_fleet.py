@@ -11,6 +11,7 @@ import io
 import json
 import re
 import shutil
+import signal
 import subprocess
 import sys
 from pathlib import Path
@@ -172,6 +173,16 @@ def test_dask_local_cluster_matches_calibrate_files(sample: Path, tmp_path: Path
     bad.write_text("mx,my,mz\n0.1,0.2,0.3\n")
     paths.append(str(bad))
     local = magcal.calibrate_files(paths, errors="return")
+    # distributed replaces this process's SIGINT handler; later tests
+    # (test_gil's Ctrl-C) need Python's own back.
+    sigint = signal.getsignal(signal.SIGINT)
+    try:
+        _run_on_cluster(distributed, paths, bad, local)
+    finally:
+        signal.signal(signal.SIGINT, sigint)
+
+
+def _run_on_cluster(distributed: Any, paths: List[str], bad: Path, local: List[Any]) -> None:
     with distributed.LocalCluster(
         processes=True, n_workers=2, threads_per_worker=1, dashboard_address=None
     ) as cluster, distributed.Client(cluster) as client:
