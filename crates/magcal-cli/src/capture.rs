@@ -18,6 +18,7 @@ use std::time::{Duration, Instant};
 use crate::device::adis16480::{Adis16480, DeviceError, Identity, SampleWords};
 use crate::device::bus::FrameBus;
 use crate::guide::{Coverage, TurnTracker};
+use crate::guide_view::GuideStats;
 use crate::logfile::{
     AdisRecord, Durable, Header, LinesRecord, LogWriter, Record, STATUS_RESYNC, WriteError,
 };
@@ -306,6 +307,12 @@ pub struct Progress<'a> {
     pub tracker: &'a TurnTracker,
     /// Sphere coverage so far, 0 to 1.
     pub coverage: f64,
+    /// The coverage itself (the directions seen), for the guide's map.
+    pub coverage_state: &'a Coverage,
+    /// The guide's per-sample statistics (tilt, overruns, gravity).
+    pub stats: &'a GuideStats,
+    /// Records flagged as following a link resynchronisation.
+    pub resyncs: u64,
 }
 
 impl Progress<'_> {
@@ -345,6 +352,12 @@ pub struct Summary {
     pub tracker: TurnTracker,
     /// Sphere coverage at the end.
     pub coverage: f64,
+    /// The coverage itself at the end.
+    pub coverage_state: Coverage,
+    /// The guide's per-sample statistics at the end.
+    pub stats: GuideStats,
+    /// Seconds since the start and records per second at the end.
+    pub rate_hz: f64,
 }
 
 impl Summary {
@@ -455,14 +468,26 @@ pub fn run<S: Source, W: Durable>(
     let mut window = (start, 0u64);
     let mut rate = 0.0;
     let mut cov = 0.0;
+    let mut stats = GuideStats::new();
 
-    let summary = |records, tracker: &TurnTracker, cov, resyncs| Summary {
-        records,
-        elapsed_s: start.elapsed().as_secs_f64(),
-        resyncs,
-        tracker: tracker.clone(),
-        coverage: cov,
-    };
+    let summary =
+        |records, tracker: &TurnTracker, coverage: &Coverage, stats: &GuideStats, resyncs| {
+            let elapsed_s = start.elapsed().as_secs_f64();
+            Summary {
+                records,
+                elapsed_s,
+                resyncs,
+                tracker: tracker.clone(),
+                coverage: coverage.fraction(),
+                coverage_state: coverage.clone(),
+                stats: stats.clone(),
+                rate_hz: if elapsed_s > 0.0 {
+                    records as f64 / elapsed_s
+                } else {
+                    0.0
+                },
+            }
+        };
 
     loop {
         if limits.samples.is_some_and(|n| records >= n) {
@@ -474,7 +499,7 @@ pub fn run<S: Source, W: Durable>(
             Ok(None) => break,
             Err(error) => {
                 let flushed = log.flush();
-                let s = summary(records, &tracker, coverage.fraction(), resyncs);
+                let s = summary(records, &tracker, &coverage, &stats, resyncs);
                 return Err(match flushed {
                     Ok(()) => CaptureError::Source {
                         error,
@@ -520,7 +545,7 @@ pub fn run<S: Source, W: Durable>(
             }),
         };
         if let Err(error) = log.append(&rec) {
-            let s = summary(records, &tracker, coverage.fraction(), resyncs);
+            let s = summary(records, &tracker, &coverage, &stats, resyncs);
             return Err(CaptureError::Write {
                 error,
                 summary: Box::new(s),
@@ -530,6 +555,8 @@ pub fn run<S: Source, W: Durable>(
         let (m, a, g) = physical(&raw, header);
         tracker.push(t_ns as f64 * 1e-9, a, g);
         coverage.push(m);
+        let overrun = matches!(&raw, Raw::Adis(w) if w.sys_e_flag & crate::device::adis16480::FLAG_OVERRUN != 0);
+        stats.push(m, a, g, overrun);
         if now.duration_since(last_progress) >= Duration::from_millis(100) {
             last_progress = now;
             let span = now.duration_since(window.0).as_secs_f64();
@@ -546,11 +573,14 @@ pub fn run<S: Source, W: Durable>(
                 rate_hz: rate,
                 tracker: &tracker,
                 coverage: cov,
+                coverage_state: &coverage,
+                stats: &stats,
+                resyncs,
             });
         }
     }
     let _ = cov;
-    let s = summary(records, &tracker, coverage.fraction(), resyncs);
+    let s = summary(records, &tracker, &coverage, &stats, resyncs);
     if let Err(error) = log.flush() {
         return Err(CaptureError::Write {
             error,

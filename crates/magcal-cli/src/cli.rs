@@ -338,6 +338,12 @@ pub struct CaptureArgs {
     /// No progress display.
     #[arg(long, short)]
     pub quiet: bool,
+
+    /// The method the recording is for: the live guide asks for what it
+    /// needs (auto with an accelerometer runs accel: no vertical turns),
+    /// and the closing verdict calibrates the log with it.
+    #[arg(long, value_parser = parse_method, default_value = "auto")]
+    pub method: MethodArg,
 }
 
 /// Arguments of `magcal write`.

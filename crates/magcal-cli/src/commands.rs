@@ -270,6 +270,7 @@ struct Loaded {
     log: Option<String>,
     reduction: Option<(ReductionDoc, String)>,
     flight: Option<Box<magcal_io::flight::FlightLog>>,
+    capture_correction: Option<magcal_io::log_input::CaptureCorrectionDoc>,
 }
 
 fn load(path: &Path, compass: Option<usize>) -> Result<Loaded> {
@@ -299,6 +300,7 @@ fn load(path: &Path, compass: Option<usize>) -> Result<Loaded> {
             });
             Loaded {
                 log: Some(l.summary()),
+                capture_correction: l.capture_correction_doc(),
                 samples: l.samples,
                 reduction,
                 flight: None,
@@ -309,12 +311,14 @@ fn load(path: &Path, compass: Option<usize>) -> Result<Loaded> {
             log: None,
             reduction: None,
             flight: None,
+            capture_correction: None,
         },
         CalibrationInput::Flight(f) => Loaded {
             log: Some(f.summary()),
             samples: f.samples.clone(),
             reduction: None,
             flight: Some(f),
+            capture_correction: None,
         },
     })
 }
@@ -331,6 +335,7 @@ fn calibrate_file(path: &Path, args: &CalibrateArgs, truth: Option<&Truth>) -> R
         log,
         reduction,
         flight,
+        capture_correction,
     } = load(path, args.compass)?;
     let is_log = log.is_some();
     if let Some(p) = &args.accel_cal {
@@ -381,6 +386,7 @@ fn calibrate_file(path: &Path, args: &CalibrateArgs, truth: Option<&Truth>) -> R
     doc.adis16480 = adis.as_ref().map(AdisDoc::from_correction);
     doc.reduction = reduction;
     doc.flight_log = flight.as_ref().map(|f| f.doc());
+    doc.capture_correction = capture_correction;
     if let Some(p) = &args.plot {
         let opts = crate::plot::FigureOptions {
             method: doc.method.clone(),
@@ -393,6 +399,17 @@ fn calibrate_file(path: &Path, args: &CalibrateArgs, truth: Option<&Truth>) -> R
         eprintln!("wrote {}", p.display());
     }
     Ok(Outcome { text, doc })
+}
+
+/// Calibrates one file exactly as `magcal calibrate FILE` with `args` does,
+/// printing and writing nothing: the method that produced the calibration,
+/// or the error, whose [`exit_code`] is the command's (the verdict at the
+/// end of `magcal capture`).
+///
+/// # Errors
+/// As [`calibrate`].
+pub fn calibrate_quietly(path: &Path, args: &CalibrateArgs) -> Result<String> {
+    calibrate_file(path, args, None).map(|o| o.doc.method)
 }
 
 /// `magcal calibrate`: read the log (log.bin or CSV), calibrate, print the

@@ -5,7 +5,7 @@
 //! errors with the right exit code.
 
 use std::fs::{self, File, OpenOptions};
-use std::io::{self, IsTerminal, Write};
+use std::io::{self, Write};
 use std::path::Path;
 use std::sync::Arc;
 use std::sync::atomic::AtomicBool;
@@ -15,6 +15,7 @@ use anyhow::{Context as _, Result, anyhow, bail};
 use serde_json::{Map, Value};
 
 use crate::capture::{self, AdisSource, CaptureError, Limits, LinesSource, Progress, Summary};
+use crate::cli::MethodArg;
 use crate::cli::{
     CaptureArgs, EmulateArgs, GyroUnitArg, PortArgs, ProtocolArg, ReadRegistersArgs, WriteArgs,
 };
@@ -26,8 +27,11 @@ use crate::device::bus::{FrameBus, RecordingBus};
 use crate::device::buspirate::{self, BusPirate, BusPirateConfig};
 use crate::device::correction::RegisterCodes;
 use crate::emulator::{self, EmulatorOptions, Faults, Protocol, Scenario};
+use crate::guide_tui::LiveDisplay;
+use crate::guide_view::{Plan, Snapshot, View};
 use crate::json::CalibrationDoc;
 use crate::logfile::{Header, LogWriter};
+use crate::verdict::verdict;
 
 /// A flag set by the first SIGINT, SIGTERM or SIGHUP; a second one ends
 /// the process at once (exit code 130).
@@ -120,7 +124,7 @@ fn metadata(args: &CaptureArgs, port: &str, device: String) -> Result<Map<String
             bail!("--meta takes KEY=VALUE, got '{kv}'");
         };
         let k = k.trim();
-        if k.is_empty() || m.contains_key(k) {
+        if k.is_empty() || m.contains_key(k) || k == crate::logfile::META_CORRECTION_REGISTERS {
             bail!("--meta: '{k}' is empty or a key magcal writes itself");
         }
         m.insert(k.to_string(), v.into());
@@ -148,61 +152,63 @@ fn create_out(path: &Path, force: bool) -> Result<File> {
     })
 }
 
-/// The progress display: one line, rewritten in place, on stderr when it
-/// is a terminal and `--quiet` is not given.
-struct Display {
-    on: bool,
-    drawn: bool,
+/// The guide's view of a progress snapshot.
+fn progress_view(p: &Progress<'_>, method: magcal_core::Method) -> View {
+    View::new(&Snapshot {
+        plan: Plan::new(method, p.stats.last_accel().is_some()),
+        tracker: p.tracker,
+        coverage: p.coverage_state,
+        stats: p.stats,
+        records: p.records,
+        elapsed_s: p.elapsed_s,
+        rate_hz: p.rate_hz,
+        resyncs: p.resyncs,
+    })
 }
 
-impl Display {
-    fn new(quiet: bool) -> Self {
-        Display {
-            on: !quiet && io::stderr().is_terminal(),
-            drawn: false,
-        }
-    }
-
-    fn note(&self, msg: &str) {
-        if self.on {
-            eprintln!("{msg}");
-        }
-    }
-
-    fn update(&mut self, p: &Progress<'_>) {
-        if self.on {
-            let mut e = io::stderr().lock();
-            let _ = write!(e, "\r\x1b[K{}", p.line());
-            let _ = e.flush();
-            self.drawn = true;
-        }
-    }
-
-    fn end(&mut self) {
-        if self.drawn {
-            eprintln!();
-            self.drawn = false;
-        }
-    }
+/// The guide's view at the end of a capture.
+fn summary_view(s: &Summary, method: magcal_core::Method) -> View {
+    View::new(&Snapshot {
+        plan: Plan::new(method, s.stats.last_accel().is_some()),
+        tracker: &s.tracker,
+        coverage: &s.coverage_state,
+        stats: &s.stats,
+        records: s.records,
+        elapsed_s: s.elapsed_s,
+        rate_hz: s.rate_hz,
+        resyncs: s.resyncs,
+    })
 }
 
 fn finish_capture<W: crate::logfile::Durable>(
     result: std::result::Result<Summary, CaptureError>,
     log: LogWriter<W>,
     out: &Path,
-    display: &mut Display,
+    display: &mut LiveDisplay,
+    method: MethodArg,
 ) -> Result<()> {
-    display.end();
     let finished = log.finish();
+    let summary = match &result {
+        Ok(s) => Some(s),
+        Err(CaptureError::Source { summary, .. }) => Some(summary.as_ref()),
+        Err(CaptureError::Write { .. }) => None,
+    };
+    if let Some(s) = summary {
+        display.finish(&summary_view(s, method.method()));
+    }
     match result {
         Ok(summary) => {
             finished.with_context(|| format!("writing {}", out.display()))?;
             println!("{}: {}", out.display(), summary.line());
+            println!("{}", verdict(out, &method.to_string()).line(out));
             Ok(())
         }
         Err(e) => {
             if let CaptureError::Source { summary, .. } = &e {
                 println!("{}: {}", out.display(), summary.line());
+                if summary.records > 0 {
+                    println!("{}", verdict(out, &method.to_string()).line(out));
+                }
             }
             let verification = false;
             Err(anyhow::Error::new(DeviceFailure {
@@ -237,7 +243,8 @@ pub fn capture(args: &CaptureArgs) -> Result<()> {
         rate_hz: args.rate,
     };
     let stop = stop_flag()?;
-    let mut display = Display::new(args.quiet);
+    let mut display = LiveDisplay::new(args.quiet);
+    let method = args.method;
     match args.protocol {
         ProtocolArg::Adis16480 => {
             let (mut dev, id) = connect(&args.port)?;
@@ -246,10 +253,14 @@ pub fn capture(args: &CaptureArgs) -> Result<()> {
                     .map_err(device_err)?;
             }
             let dec = dev.dec_rate().map_err(device_err)?;
+            // The device applies these to its output: recorded, so that
+            // `calibrate` can undo them and correct the raw sensor.
+            let applied = dev.read_correction().map_err(device_err)?;
             dev.select_page0().map_err(device_err)?;
             let mut header = capture::adis_header(&id, dec, args.rate, unix_ns());
             let desc = header.device_description();
             header.metadata = metadata(args, &port, desc.clone())?;
+            header.set_correction_registers(&applied);
             let file = create_out(&args.out, args.force)?;
             let mut log = LogWriter::create(file, &header)
                 .with_context(|| format!("writing {}", args.out.display()))?;
@@ -257,9 +268,16 @@ pub fn capture(args: &CaptureArgs) -> Result<()> {
                 "capturing {desc} on {port} into {} (Ctrl-C stops)",
                 args.out.display()
             ));
+            if applied != RegisterCodes::IDENTITY {
+                display.note(
+                    "the device applies a correction (its correction registers are not zero): \
+                     recorded in the log's header; `magcal calibrate` undoes it and computes the \
+                     correction of the raw sensor",
+                );
+            }
             let mut source = AdisSource::new(dev);
             let result = capture::run(&mut source, &mut log, &header, limits, &stop, &mut |p| {
-                display.update(p)
+                display.update(&progress_view(p, method.method()))
             });
             let disconnected = matches!(
                 &result,
@@ -268,7 +286,7 @@ pub fn capture(args: &CaptureArgs) -> Result<()> {
                     ..
                 })
             );
-            let finished = finish_capture(result, log, &args.out, &mut display);
+            let finished = finish_capture(result, log, &args.out, &mut display, method);
             if !disconnected {
                 source.dev.into_bus().close();
             }
@@ -294,7 +312,7 @@ pub fn capture(args: &CaptureArgs) -> Result<()> {
             ));
             let mut source = LinesSource::new(serial);
             let result = capture::run(&mut source, &mut log, &header, limits, &stop, &mut |p| {
-                display.update(p)
+                display.update(&progress_view(p, method.method()))
             });
             if source.skipped > 0 {
                 display.note(&format!(
@@ -302,12 +320,15 @@ pub fn capture(args: &CaptureArgs) -> Result<()> {
                     source.skipped
                 ));
             }
-            finish_capture(result, log, &args.out, &mut display)
+            finish_capture(result, log, &args.out, &mut display, method)
         }
     }
 }
 
-fn read_codes(path: &Path) -> Result<RegisterCodes> {
+/// The register codes of a calibration document, and whether the document
+/// says which correction the device applied while its data were recorded
+/// (`capture_correction.recorded`).
+fn read_codes(path: &Path) -> Result<(RegisterCodes, bool)> {
     let text =
         fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
     let doc =
@@ -319,7 +340,8 @@ fn read_codes(path: &Path) -> Result<RegisterCodes> {
             path.display()
         )
     })?;
-    Ok(adis.codes())
+    let known = doc.capture_correction.as_ref().is_some_and(|c| c.recorded);
+    Ok((adis.codes(), known))
 }
 
 /// The frames of `write_correction` (and `flash_update` with
@@ -354,7 +376,7 @@ fn print_frames(frames: &[(u16, u16)]) {
 /// does not read back, a failed flash update (exit 1 for the device
 /// checks).
 pub fn write(args: &WriteArgs) -> Result<()> {
-    let codes = read_codes(&args.from)?;
+    let (codes, capture_known) = read_codes(&args.from)?;
     if args.dry_run {
         let frames = dry_run_frames(&codes, args.persist)?;
         println!(
@@ -373,6 +395,15 @@ pub fn write(args: &WriteArgs) -> Result<()> {
     }
     let (mut dev, id) = connect(&args.port)?;
     let current = dev.read_correction().map_err(device_err)?;
+    if current != RegisterCodes::IDENTITY && !capture_known {
+        eprintln!(
+            "magcal: warning: the device holds a correction (its registers are not zero) and {} \
+             does not say which correction its data were recorded with (a CSV or a log.bin 1.0): \
+             if they were recorded with this correction applied, the new values correct an \
+             already-corrected output. Capture a new log with this magcal and calibrate that.",
+            args.from.display()
+        );
+    }
     if current == codes {
         println!(
             "{}: the 12 correction registers already hold these values: nothing written{}",

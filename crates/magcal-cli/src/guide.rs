@@ -288,6 +288,16 @@ impl Coverage {
         self.seen += 1;
     }
 
+    /// The midrange centre of every sample seen (`None` before the first).
+    pub fn centre(&self) -> Option<[f64; 3]> {
+        (self.seen > 0).then(|| [0, 1, 2].map(|k| 0.5 * (self.min[k] + self.max[k])))
+    }
+
+    /// The samples kept (every k-th one, at most [`Coverage::CAPACITY`]).
+    pub fn kept(&self) -> &[[f64; 3]] {
+        &self.kept
+    }
+
     /// Fraction of the 96 equal-area direction bins hit (0 to 1).
     pub fn fraction(&self) -> f64 {
         if self.kept.is_empty() {

@@ -19,6 +19,9 @@
 //! - [`guide`] — following the three-turn protocol from accelerometer and
 //!   gyro.
 //! - [`capture`] — the capture loop.
+//! - [`guide_view`], [`guide_tui`] — the live guide of a capture: what it
+//!   shows (pure) and how it is drawn (ratatui).
+//! - [`verdict`] — whether a recording will calibrate, by calibrating it.
 //! - [`emulator`] — a Bus Pirate and ADIS16480 on a pseudo-terminal.
 //! - [`export_cli`] — `magcal export` and `magcal apply`.
 //! - [`commands`], [`device_commands`] — what each subcommand does, and the
@@ -36,7 +39,10 @@ pub mod device_commands;
 pub mod emulator;
 pub mod export_cli;
 pub mod guide;
+pub mod guide_tui;
+pub mod guide_view;
 pub mod report;
+pub mod verdict;
 
 // The file formats live in magcal-io (shared with the Python package); they
 // keep their paths under magcal_cli.

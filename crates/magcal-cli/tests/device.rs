@@ -334,6 +334,59 @@ fn emulate_capture_calibrate_write_capture_again() {
         "{}",
         text(&o.stdout)
     );
+
+    // 6. each log's header records the registers the device applied while
+    // it was recorded, and calibrating the second log undoes them: the
+    // result is the correction of the raw sensor again, it compares with
+    // the raw sensor's truth, and its registers are the first ones (the
+    // same samples, requantised by the device's output).
+    assert_eq!(
+        header.correction_registers().unwrap(),
+        Some(RegisterCodes::IDENTITY)
+    );
+    assert_eq!(header2.correction_registers().unwrap(), Some(codes));
+    let cal2 = dir.path().join("cal2.json");
+    let o = run(&[
+        "calibrate",
+        s(&log2),
+        "--method",
+        m,
+        "--functional",
+        "variance",
+        "--truth",
+        s(&truth_path),
+        "--registers",
+        "--json",
+        s(&cal2),
+    ]);
+    assert_eq!(code(&o), 0, "{}", text(&o.stderr));
+    let report2 = text(&o.stdout);
+    assert!(
+        report2.contains("applied during the capture undone"),
+        "{report2}"
+    );
+    let doc2 = CalibrationDoc::from_json(&std::fs::read_to_string(&cal2).unwrap()).unwrap();
+    let recal_error = doc2.truth.as_ref().unwrap().heading_error_deg;
+    let cc = doc2.capture_correction.clone().expect("capture_correction");
+    assert!(cc.recorded && cc.undone, "{cc:?}");
+    assert_eq!(cc.hard_iron_codes, Some(codes.hard_iron));
+    assert_eq!(cc.soft_iron_codes, Some(codes.soft_iron));
+    let codes2 = doc2.adis16480.clone().expect("adis16480 section").codes();
+    let diff = codes
+        .words()
+        .iter()
+        .zip(codes2.words())
+        .map(|(a, b)| (i32::from(*a as i16) - i32::from(b as i16)).abs())
+        .max()
+        .unwrap();
+    eprintln!(
+        "after the write: calibration of the corrected log {recal_error:.4} deg against the raw truth; registers differ by at most {diff} codes"
+    );
+    assert!(recal_error < HEADING_TARGET_DEG, "{recal_error}");
+    assert!(diff <= 3, "{codes:?} vs {codes2:?}");
+    // The first log's calibration says its registers were zero.
+    let cc1 = doc.capture_correction.clone().expect("capture_correction");
+    assert!(cc1.recorded && !cc1.undone, "{cc1:?}");
     drop(emu);
 }
 

@@ -76,6 +76,11 @@ pub struct CalibrationDoc {
     /// correction was undone; absent for other inputs.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub flight_log: Option<crate::flight::FlightLogDoc>,
+    /// For an ADIS16480 `log.bin`: the correction registers the device
+    /// applied while the log was recorded and whether they were undone (the
+    /// calibration is then of the raw sensor); absent for other inputs.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub capture_correction: Option<crate::log_input::CaptureCorrectionDoc>,
 }
 
 /// A log condensed into block means (`magcal_core::reduce`).
@@ -322,6 +327,7 @@ impl CalibrationDoc {
             source: None,
             reduction: None,
             flight_log: None,
+            capture_correction: None,
         }
     }
 

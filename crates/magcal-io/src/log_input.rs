@@ -4,6 +4,12 @@
 //! axis from the accelerometer, the revolution from the magnetometer's
 //! sweep — no host time stamps are involved, so a capture whose records
 //! arrived in bursts is labelled the same as one that arrived evenly).
+//!
+//! A log whose header recorded non-zero correction registers (the device
+//! applied a correction while it was recorded, `log.bin` 1.1) has that
+//! correction undone record by record ([`RawRecovery`]): the samples are
+//! the raw sensor's field, so the calibration is the correction of the raw
+//! sensor, the one the registers must hold.
 
 use std::fs::File;
 use std::io::Read;
@@ -11,8 +17,9 @@ use std::io::Read;
 use magcal_core::reduce::BlockReducer;
 use std::path::Path;
 
+use crate::adis16480::correction::RegisterCodes;
 use crate::csv_input::Samples;
-use crate::logfile::{Header, LogError, LogReader, ReadStats};
+use crate::logfile::{Header, LAYOUT_ADIS16480, LogError, LogReader, RawRecovery, ReadStats};
 
 /// A log read for calibration.
 #[derive(Debug, Clone)]
@@ -30,6 +37,35 @@ pub struct LogSamples {
     pub block: usize,
     /// Valid records read.
     pub records: u64,
+    /// The correction registers the device held during the capture, as
+    /// the header recorded them (`None`: a version 1.0 file or a
+    /// text-line device).
+    pub capture_registers: Option<RegisterCodes>,
+    /// Whether those registers were non-zero and undone: the samples are
+    /// the raw sensor's field, `m_raw = (I + S)⁻¹ (m_out − H)`.
+    pub correction_undone: bool,
+}
+
+/// The `capture_correction` section of a calibration of an ADIS16480
+/// `log.bin`: which correction the device applied while the log was
+/// recorded, and whether it was undone.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct CaptureCorrectionDoc {
+    /// Whether the log recorded the registers (`log.bin` 1.1 and later).
+    pub recorded: bool,
+    /// HARD_IRON_X, _Y, _Z during the capture (signed codes); absent when
+    /// not recorded.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub hard_iron_codes: Option<[i16; 3]>,
+    /// SOFT_IRON_S11 … S33 during the capture, row-major; absent when not
+    /// recorded.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub soft_iron_codes: Option<[[i16; 3]; 3]>,
+    /// Whether a non-zero correction was undone before calibrating (the
+    /// calibration is then of the raw sensor).
+    pub undone: bool,
+    /// What the calibration corrects, in words.
+    pub note: String,
 }
 
 impl LogSamples {
@@ -49,6 +85,31 @@ impl LogSamples {
         })
     }
 
+    /// What the calibration corrects, for an ADIS16480 log: `None` for a
+    /// text-line device.
+    pub fn correction_note(&self) -> Option<String> {
+        if self.header.layout != LAYOUT_ADIS16480 {
+            return None;
+        }
+        Some(match (self.capture_registers, self.correction_undone) {
+            (Some(_), true) => "the device applied its correction registers during the capture: undone, so this calibration corrects the raw sensor (write it as is: it replaces the registers, it does not add to them)".to_string(),
+            (Some(_), false) => "the correction registers were zero during the capture: the log holds the raw sensor".to_string(),
+            (None, _) => "this log (log.bin 1.0) does not record the device's correction registers: if they were not zero during the capture, this calibration corrects the corrected output, not the raw sensor (record again with this magcal)".to_string(),
+        })
+    }
+
+    /// The `capture_correction` JSON section (ADIS16480 logs only).
+    pub fn capture_correction_doc(&self) -> Option<CaptureCorrectionDoc> {
+        let note = self.correction_note()?;
+        Some(CaptureCorrectionDoc {
+            recorded: self.capture_registers.is_some(),
+            hard_iron_codes: self.capture_registers.map(|c| c.hard_iron),
+            soft_iron_codes: self.capture_registers.map(|c| c.soft_iron),
+            undone: self.correction_undone,
+            note,
+        })
+    }
+
     /// `"ADIS16480 (PROD_ID 0x4060), …; 2160 records, 0 corrupt skipped,
     /// not truncated"`.
     pub fn summary(&self) -> String {
@@ -57,6 +118,16 @@ impl LogSamples {
             self.header.device_description(),
             self.stats.summary()
         );
+        match (self.capture_registers, self.correction_undone) {
+            (_, true) => out
+                .push_str("; correction registers applied during the capture undone (raw sensor)"),
+            (None, _) if self.header.layout == LAYOUT_ADIS16480 => {
+                out.push_str(
+                    "; correction registers during the capture not recorded (log.bin 1.0)",
+                );
+            }
+            _ => {}
+        }
         if self.block > 1 {
             out.push_str(&format!(
                 "; averaged in blocks of {} consecutive records ({} blocks) to fit in memory",
@@ -105,6 +176,7 @@ pub fn read<R: Read>(input: R) -> Result<LogSamples, LogError> {
 pub fn read_reduced<R: Read>(input: R, max_blocks: usize) -> Result<LogSamples, LogError> {
     let mut reader = LogReader::new(input)?;
     let header = reader.header().clone();
+    let recovery = RawRecovery::for_header(&header)?;
     // (A limit this large never merges: every record is kept.)
     let mut reducer = BlockReducer::new(max_blocks.min(1 << 40));
     let mut non_finite = 0u64;
@@ -114,6 +186,7 @@ pub fn read_reduced<R: Read>(input: R, max_blocks: usize) -> Result<LogSamples, 
             non_finite += 1;
             continue;
         }
+        let m = recovery.as_ref().map_or(m, |r| r.raw(m));
         reducer.push(
             u64::from(rec.seq()) + 1,
             rec.time_s(),
@@ -156,10 +229,12 @@ pub fn read_reduced<R: Read>(input: R, max_blocks: usize) -> Result<LogSamples, 
     }
     Ok(LogSamples {
         samples: s,
-        header,
         stats: reader.stats(),
         block: r.block,
         records: r.samples,
+        capture_registers: header.correction_registers()?,
+        correction_undone: recovery.is_some(),
+        header,
     })
 }
 

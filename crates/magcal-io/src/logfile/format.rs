@@ -1,4 +1,5 @@
-//! Byte layout of `log.bin` version 1.0 (all integers little-endian).
+//! Byte layout of `log.bin` version 1.1 (all integers little-endian; 1.1
+//! adds the metadata key `correction_registers` to 1.0).
 
 use serde_json::{Map, Value};
 
@@ -11,8 +12,10 @@ pub const MAGIC: [u8; 8] = [0x89, b'M', b'C', b'L', b'\r', b'\n', 0x1A, b'\n'];
 
 /// Major version: readers refuse any other.
 pub const VERSION_MAJOR: u16 = 1;
-/// Minor version written: readers accept any minor of their major.
-pub const VERSION_MINOR: u16 = 0;
+/// Minor version written: readers accept any minor of their major. 1.1
+/// adds the metadata key [`META_CORRECTION_REGISTERS`](super::META_CORRECTION_REGISTERS)
+/// (the device's correction registers during the capture).
+pub const VERSION_MINOR: u16 = 1;
 
 /// Bytes of the header before the metadata.
 pub const HEADER_FIXED_LEN: usize = 92;

@@ -1,4 +1,4 @@
-//! `log.bin`: magcal's crash-safe capture container (version 1.0).
+//! `log.bin`: magcal's crash-safe capture container (version 1.1).
 //!
 //! The byte layout, the versioning rules and a hex test vector are in
 //! `docs/log-format.md`; this module is its implementation.
@@ -17,10 +17,15 @@
 //! records in constant memory, skips and counts corrupt ones, reports a
 //! truncated tail, and never panics on any input.
 
+mod correction_meta;
 mod format;
 mod reader;
 mod writer;
 
+pub use correction_meta::{
+    META_CORRECTION_REGISTERS, MIN_GAIN_DETERMINANT, RawRecovery, correction_registers_json,
+    parse_correction_registers,
+};
 pub use format::{
     AdisRecord, CRC32, HEADER_FIXED_LEN, Header, LAYOUT_ADIS16480, LAYOUT_LINES, LinesRecord,
     MAGIC, MAX_HEADER_LEN, MAX_RECORD_LEN, RECORD_LEN_ADIS16480, RECORD_LEN_LINES, Record,

@@ -157,6 +157,9 @@ fn parse_header(b: &[u8]) -> Result<Header, LogError> {
             )));
         }
     };
+    if let Some(v) = metadata.get(super::META_CORRECTION_REGISTERS) {
+        super::parse_correction_registers(v).map_err(LogError::BadHeader)?;
+    }
     let f = |o: usize| f64::from_le_bytes(le64(b, o));
     Ok(Header {
         version_minor: le16(b, 10),
@@ -481,9 +484,9 @@ mod tests {
 
     #[test]
     fn a_newer_minor_with_longer_records_still_reads() {
-        // minor 1, records 60 bytes: 4 unknown bytes before the CRC
+        // minor 7, records 60 bytes: 4 unknown bytes before the CRC
         let mut h = Header::adis16480();
-        h.version_minor = 1;
+        h.version_minor = 7;
         h.record_len = 60;
         let mut out = h.encode();
         let mut rec = Vec::new();
@@ -495,7 +498,7 @@ mod tests {
         out.extend(&long);
         let mut r = LogReader::new(out.as_slice()).unwrap();
         assert_eq!(r.next(), Some(Record::Adis(AdisRecord::default())));
-        assert_eq!(r.header().version_minor, 1);
+        assert_eq!(r.header().version_minor, 7);
     }
 
     /// Streams in constant memory: a reader over an endless generator
