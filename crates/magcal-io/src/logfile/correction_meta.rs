@@ -195,7 +195,7 @@ mod tests {
     fn codes() -> RegisterCodes {
         RegisterCodes {
             hard_iron: [-1203, 455, 32767],
-            soft_iron: [[328, -12, 0], [7, -900, 3], [0, 1, i16::MIN + 1]],
+            soft_iron: [[328, -12, 0], [7, -900, 3], [0, 1, -4000]],
         }
     }
 
