@@ -274,6 +274,7 @@ struct Loaded {
     hash: magcal_io::provenance::InputHash,
     /// The sensor's identity, when the input has one.
     sensor: Option<magcal_io::provenance::SensorDoc>,
+    capture_correction: Option<magcal_io::log_input::CaptureCorrectionDoc>,
 }
 
 fn load(path: &Path, compass: Option<usize>) -> Result<Loaded> {
@@ -304,6 +305,7 @@ fn load(path: &Path, compass: Option<usize>) -> Result<Loaded> {
             });
             Loaded {
                 log: Some(l.summary()),
+                capture_correction: l.capture_correction_doc(),
                 samples: l.samples,
                 reduction,
                 flight: None,
@@ -318,6 +320,7 @@ fn load(path: &Path, compass: Option<usize>) -> Result<Loaded> {
             flight: None,
             hash,
             sensor,
+            capture_correction: None,
         },
         CalibrationInput::Flight(f) => Loaded {
             log: Some(f.summary()),
@@ -326,6 +329,7 @@ fn load(path: &Path, compass: Option<usize>) -> Result<Loaded> {
             flight: Some(f),
             hash,
             sensor,
+            capture_correction: None,
         },
     })
 }
@@ -344,6 +348,7 @@ fn calibrate_file(path: &Path, args: &CalibrateArgs, truth: Option<&Truth>) -> R
         flight,
         hash,
         sensor,
+        capture_correction,
     } = load(path, args.compass)?;
     let is_log = log.is_some();
     if let Some(p) = &args.accel_cal {
@@ -396,6 +401,7 @@ fn calibrate_file(path: &Path, args: &CalibrateArgs, truth: Option<&Truth>) -> R
     doc.flight_log = flight.as_ref().map(|f| f.doc());
     doc.provenance = Some(crate::batch::provenance(args, &opts, hash));
     doc.sensor = sensor;
+    doc.capture_correction = capture_correction;
     if let Some(p) = &args.plot {
         let opts = crate::plot::FigureOptions {
             method: doc.method.clone(),
@@ -408,6 +414,17 @@ fn calibrate_file(path: &Path, args: &CalibrateArgs, truth: Option<&Truth>) -> R
         eprintln!("wrote {}", p.display());
     }
     Ok(Outcome { text, doc })
+}
+
+/// Calibrates one file exactly as `magcal calibrate FILE` with `args` does,
+/// printing and writing nothing: the method that produced the calibration,
+/// or the error, whose [`exit_code`] is the command's (the verdict at the
+/// end of `magcal capture`).
+///
+/// # Errors
+/// As [`calibrate`].
+pub fn calibrate_quietly(path: &Path, args: &CalibrateArgs) -> Result<String> {
+    calibrate_file(path, args, None).map(|o| o.doc.method)
 }
 
 /// `magcal calibrate`: read the log (log.bin or CSV), calibrate, print the

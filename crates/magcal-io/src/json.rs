@@ -85,6 +85,11 @@ pub struct CalibrationDoc {
     /// serial number, a flight log's device id); absent otherwise.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub sensor: Option<crate::provenance::SensorDoc>,
+    /// For an ADIS16480 `log.bin`: the correction registers the device
+    /// applied while the log was recorded and whether they were undone (the
+    /// calibration is then of the raw sensor); absent for other inputs.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub capture_correction: Option<crate::log_input::CaptureCorrectionDoc>,
 }
 
 /// A log condensed into block means (`magcal_core::reduce`).
@@ -333,6 +338,7 @@ impl CalibrationDoc {
             flight_log: None,
             provenance: None,
             sensor: None,
+            capture_correction: None,
         }
     }
 
