@@ -208,6 +208,10 @@ class Calibration:
     def quality(self) -> Optional[Quality]: ...
     @property
     def uncertainty(self) -> Optional[Uncertainty]: ...
+    @property
+    def conventions(self) -> Optional[dict[str, Any]]: ...
+    @property
+    def earth_field(self) -> Optional[dict[str, Any]]: ...
     def apply(self, x: _ArrayLike) -> _F64Array: ...
     def export(
         self,
@@ -242,6 +246,13 @@ def calibrate(
     normalization: Union[str, float, None] = None,
     bootstrap_runs: Optional[int] = None,
     functional: Optional[str] = None,
+    hemisphere: Optional[str] = None,
+    mag_handedness: Optional[str] = None,
+    accel_convention: Optional[str] = None,
+    held_up: Optional[Sequence[str]] = None,
+    location: Union[str, Sequence[float], None] = None,
+    date: Optional[str] = None,
+    mag_unit: Optional[str] = None,
 ) -> Calibration: ...
 def calibrate_files(
     paths: Sequence[_Path],

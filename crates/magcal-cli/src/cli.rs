@@ -230,6 +230,11 @@ pub struct CalibrateArgs {
     /// alignment, the turn labels).
     #[arg(long, value_name = "accel.json")]
     pub accel_cal: Option<PathBuf>,
+
+    /// Handedness, hemisphere, the accelerometer's sign, the location and
+    /// date for the Earth field model.
+    #[command(flatten)]
+    pub conventions: crate::conventions_cli::ConventionArgs,
 }
 
 /// Which sensor `magcal calibrate` calibrates.

@@ -266,6 +266,7 @@ fn read_truth(path: &Path) -> Result<Truth> {
 
 /// The samples of a calibration input (CSV, log.bin, flight log).
 struct Loaded {
+    recording: crate::conventions_cli::Recording,
     samples: csv_input::Samples,
     log: Option<String>,
     reduction: Option<(ReductionDoc, String)>,
@@ -298,6 +299,7 @@ fn load(path: &Path, compass: Option<usize>) -> Result<Loaded> {
                 (doc, w)
             });
             Loaded {
+                recording: crate::conventions_cli::Recording::from_log_header(&l.header),
                 log: Some(l.summary()),
                 samples: l.samples,
                 reduction,
@@ -305,12 +307,14 @@ fn load(path: &Path, compass: Option<usize>) -> Result<Loaded> {
             }
         }
         CalibrationInput::Csv(samples) => Loaded {
+            recording: Default::default(),
             samples,
             log: None,
             reduction: None,
             flight: None,
         },
         CalibrationInput::Flight(f) => Loaded {
+            recording: crate::conventions_cli::Recording::from_flight(&f),
             log: Some(f.summary()),
             samples: f.samples.clone(),
             reduction: None,
@@ -327,6 +331,7 @@ struct Outcome {
 
 fn calibrate_file(path: &Path, args: &CalibrateArgs, truth: Option<&Truth>) -> Result<Outcome> {
     let Loaded {
+        recording,
         mut samples,
         log,
         reduction,
@@ -338,10 +343,15 @@ fn calibrate_file(path: &Path, args: &CalibrateArgs, truth: Option<&Truth>) -> R
         crate::accel_cli::correct_accel(&mut samples, &acal, path)?;
     }
 
-    let mut opts = Options::default();
+    let prepared = crate::conventions_cli::prepare(&args.conventions, &recording)?;
+    let mut opts = Options {
+        conventions: prepared.conventions.clone(),
+        ..Options::default()
+    };
     opts.paper.form = args.functional.form();
     let mut cal = core_calibrate(args.method.method(), &samples.input(), &opts)
         .with_context(|| format!("cannot calibrate {}", path.display()))?;
+    crate::conventions_cli::finish(&mut cal, &prepared);
     let reduction = reduction.map(|(doc, warning)| {
         cal.warnings.push(warning);
         doc
@@ -351,6 +361,8 @@ fn calibrate_file(path: &Path, args: &CalibrateArgs, truth: Option<&Truth>) -> R
     }
 
     let adis = if args.registers {
+        crate::conventions_cli::refuse_mirrored_registers(&cal)
+            .with_context(|| format!("cannot give registers for {}", path.display()))?;
         let mean = mean_magnitude(&cal, &samples.mag);
         Some(
             device_correction(&cal.offset, &cal.matrix, args.normalize, mean).with_context(

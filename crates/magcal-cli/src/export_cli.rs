@@ -190,6 +190,18 @@ pub struct ApplyArgs {
     #[arg(long, value_name = "DEG", allow_negative_numbers = true)]
     pub declination: Option<f64>,
 
+    /// Where the log was recorded, LAT,LON[,ALT_M]: the declination from
+    /// the World Magnetic Model (adds true_heading_deg). Without it (and
+    /// without --declination) a flight log's GPS fix, else the
+    /// calibration's own earth_field, is used.
+    #[arg(long, value_name = "LAT,LON[,ALT_M]", allow_hyphen_values = true)]
+    pub location: Option<String>,
+
+    /// The date for the model, YYYY-MM-DD (default: the log's own, else
+    /// today).
+    #[arg(long, value_name = "YYYY-MM-DD")]
+    pub date: Option<String>,
+
     /// Write the CSV to FILE instead of stdout.
     #[arg(long, value_name = "FILE")]
     pub out: Option<PathBuf>,
@@ -240,9 +252,83 @@ pub fn apply_cmd(args: &ApplyArgs) -> Result<()> {
             "--declination {d}: give degrees east between -180 and 180"
         );
     }
-    let samples = read_all(&args.input)?;
-    let text = apply_csv(&cal, &samples, args.declination);
+    let (mut samples, rec) = read_all_with_recording(&args.input)?;
+    let declination = match args.declination {
+        Some(d) => Some(d),
+        None => match crate::conventions_cli::model_for(
+            args.location.as_deref(),
+            args.date.as_deref(),
+            &rec,
+        )? {
+            Some((Ok(f), _, _)) => {
+                eprintln!(
+                    "magcal apply: declination {:+.2} deg ({} at {:.4}, {:.4}, {}; 1 sigma {:.2} deg)",
+                    f.declination_deg,
+                    f.model,
+                    f.location.latitude_deg,
+                    f.location.longitude_deg,
+                    f.date,
+                    f.declination_sigma_deg
+                );
+                Some(f.declination_deg)
+            }
+            Some((Err(why), _, _)) => {
+                eprintln!("magcal apply: {why}: no true heading");
+                None
+            }
+            None => cal
+                .earth_field
+                .as_ref()
+                .and_then(|e| e.expected.as_ref())
+                .map(|f| f.declination_deg),
+        },
+    };
+    // An accelerometer that reports gravity (as settled by the
+    // calibration) reads the opposite of the specific force.
+    if cal
+        .conventions
+        .as_ref()
+        .and_then(|c| c.accel_convention)
+        .is_some_and(|a| a == magcal_core::conventions::AccelConvention::Gravity)
+        && let Some(a) = samples.accel.as_mut()
+    {
+        a.iter_mut().for_each(|v| *v = v.map(|c| -c));
+    }
+    let text = apply_csv(&cal, &samples, declination);
     write_out(args.out.as_deref(), &text)
+}
+
+/// Reads every sample of a log.bin, CSV or flight log (no block
+/// reduction), with what it tells about place and date.
+///
+/// # Errors
+/// The readers' errors, with the path.
+pub fn read_all_with_recording(
+    path: &Path,
+) -> Result<(crate::csv_input::Samples, crate::conventions_cli::Recording)> {
+    let is_log = crate::log_input::is_log_file(path)
+        .with_context(|| format!("cannot open {}", path.display()))?;
+    if is_log {
+        let l = crate::log_input::read_path(path)
+            .with_context(|| format!("reading {}", path.display()))?;
+        let rec = crate::conventions_cli::Recording::from_log_header(&l.header);
+        return Ok((l.samples, rec));
+    }
+    Ok(
+        match magcal_io::input::read_for_calibration(path)
+            .with_context(|| format!("reading {}", path.display()))?
+        {
+            magcal_io::input::CalibrationInput::Flight(f) => {
+                let rec = crate::conventions_cli::Recording::from_flight(&f);
+                (f.samples, rec)
+            }
+            magcal_io::input::CalibrationInput::Csv(s) => (s, Default::default()),
+            magcal_io::input::CalibrationInput::Log(l) => {
+                let rec = crate::conventions_cli::Recording::from_log_header(&l.header);
+                (l.samples, rec)
+            }
+        },
+    )
 }
 
 /// Reads every sample of a log.bin or CSV (no block reduction).

@@ -21,6 +21,7 @@
 //! - [`capture`] — the capture loop.
 //! - [`emulator`] — a Bus Pirate and ADIS16480 on a pseudo-terminal.
 //! - [`export_cli`] — `magcal export` and `magcal apply`.
+//! - [`conventions_cli`] — the sign conventions and the Earth field model.
 //! - [`commands`], [`device_commands`] — what each subcommand does, and the
 //!   exit codes.
 //!
@@ -31,6 +32,7 @@ pub mod accel_cli;
 pub mod capture;
 pub mod cli;
 pub mod commands;
+pub mod conventions_cli;
 pub mod device;
 pub mod device_commands;
 pub mod emulator;

@@ -211,6 +211,12 @@ pub struct Calibration {
     pub uncertainty: Option<crate::quality::Uncertainty>,
     /// How `auto` chose the method (`None` for a method asked by name).
     pub auto: Option<AutoReport>,
+    /// How the handedness, hemisphere and accelerometer sign were settled
+    /// (`None` for the methods that do not see heading).
+    pub conventions: Option<crate::conventions::ConventionsReport>,
+    /// The Earth field model at the location, and how the data compare
+    /// ([`crate::earth_model`]; `None` without a location).
+    pub earth_field: Option<crate::earth_model::EarthFieldReport>,
 }
 
 impl Calibration {
@@ -226,6 +232,8 @@ impl Calibration {
             quality: None,
             uncertainty: None,
             auto: None,
+            conventions: None,
+            earth_field: None,
         }
     }
 

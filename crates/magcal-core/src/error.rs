@@ -226,6 +226,15 @@ pub enum Error {
     #[error("{0}")]
     DataCondition(String),
 
+    /// The signs of the data (the magnetometer's handedness, the
+    /// hemisphere, the accelerometer's convention or the held axes'
+    /// pointing) are not settled, or the statements contradict the data
+    /// ([`crate::conventions`]): the message names every reading and the
+    /// option that states it. Exit code 1; `auto` stops here rather than
+    /// falling back.
+    #[error("{0}")]
+    Conventions(String),
+
     /// The host asked to stop a long computation (Ctrl-C, see
     /// [`crate::interrupt`]).
     #[error("interrupted")]

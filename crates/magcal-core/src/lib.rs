@@ -25,6 +25,8 @@
 pub mod accel_cal;
 pub mod calibration;
 pub mod compare;
+pub mod conventions;
+pub mod earth_model;
 pub mod coverage;
 pub mod error;
 pub mod export;

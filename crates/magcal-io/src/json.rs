@@ -76,6 +76,16 @@ pub struct CalibrationDoc {
     /// correction was undone; absent for other inputs.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub flight_log: Option<crate::flight::FlightLogDoc>,
+    /// How the magnetometer's handedness, the hemisphere and the
+    /// accelerometer's sign were settled (stated, derived, assumed), with
+    /// the nearest signed axis permutation of a mirrored magnetometer;
+    /// absent for the methods that do not see heading.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub conventions: Option<magcal_core::conventions::ConventionsReport>,
+    /// The World Magnetic Model's field at the location (`--location`, a
+    /// flight log's GPS) and how the data compare; absent without one.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub earth_field: Option<magcal_core::earth_model::EarthFieldReport>,
 }
 
 /// A log condensed into block means (`magcal_core::reduce`).
@@ -322,6 +332,8 @@ impl CalibrationDoc {
             source: None,
             reduction: None,
             flight_log: None,
+            conventions: cal.conventions.clone(),
+            earth_field: cal.earth_field.clone(),
         }
     }
 
@@ -342,6 +354,8 @@ impl CalibrationDoc {
         cal.quality = self.quality.clone();
         cal.uncertainty = self.uncertainty.clone();
         cal.auto = self.auto.clone();
+        cal.conventions = self.conventions.clone();
+        cal.earth_field = self.earth_field.clone();
         Ok(cal)
     }
 

@@ -124,6 +124,21 @@ pub fn normalization_or(
 ///         0 for none).
 ///     functional: 'range' (the paper's eq. 11, default) or 'variance' —
 ///         the functional J of the paper's steps 2 and 3.
+///     hemisphere: 'north' or 'south' (the sign of the vertical field).
+///     mag_handedness: 'proper' or 'mirrored' (swapped or negated axes).
+///     accel_convention: 'specific_force' (default: +1 g up at rest) or
+///         'gravity'. Two of these three settle the third (docs/cli.md,
+///         "Conventions and checks"); with none stated a proper
+///         magnetometer is assumed only in the northern hemisphere.
+///     held_up: the body axes ('x', 'y', 'z') that pointed up during their
+///         turn (turn-only methods; default: measured or assumed down).
+///     location: ``(lat, lon[, alt_m])`` or ``"LAT,LON[,ALT_M]"``: the World
+///         Magnetic Model settles the hemisphere, checks the inclination
+///         (and the field strength with ``mag_unit``) and gives the
+///         declination (``Calibration.earth_field``).
+///     date: ``"YYYY-MM-DD"`` for the model (default: today).
+///     mag_unit: the magnetometer's unit ('gauss', 'milligauss', 'uT',
+///         'nT') for the field-strength check.
 ///
 /// Returns:
 ///     Calibration: ``x_c = matrix @ (x - offset)``.
@@ -138,7 +153,7 @@ pub fn normalization_or(
 ///
 /// The GIL is released while the core works.
 #[pyfunction]
-#[pyo3(signature = (mag, *, accel=None, gyro=None, turns=None, time=None, method="auto", robust=None, normalization=None, bootstrap_runs=None, functional=None))]
+#[pyo3(signature = (mag, *, accel=None, gyro=None, turns=None, time=None, method="auto", robust=None, normalization=None, bootstrap_runs=None, functional=None, hemisphere=None, mag_handedness=None, accel_convention=None, held_up=None, location=None, date=None, mag_unit=None))]
 #[allow(clippy::too_many_arguments)]
 pub fn calibrate(
     py: Python<'_>,
@@ -152,9 +167,25 @@ pub fn calibrate(
     normalization: Option<&Bound<'_, PyAny>>,
     bootstrap_runs: Option<usize>,
     functional: Option<&str>,
+    hemisphere: Option<&str>,
+    mag_handedness: Option<&str>,
+    accel_convention: Option<&str>,
+    held_up: Option<Vec<String>>,
+    location: Option<&Bound<'_, PyAny>>,
+    date: Option<&str>,
+    mag_unit: Option<&str>,
 ) -> PyResult<PyCalibration> {
     let method = Method::parse(method).map_err(CoreError)?;
-    let opts = options(robust, normalization, bootstrap_runs, functional)?;
+    let mut opts = options(robust, normalization, bootstrap_runs, functional)?;
+    let model = crate::conventions_py::prepare(
+        &mut opts.conventions,
+        hemisphere,
+        mag_handedness,
+        accel_convention,
+        held_up,
+        location,
+        date,
+    )?;
     let mag = f64_array(mag, "mag", Shape::Rows3)?;
     let accel = opt_rows(accel, "accel")?;
     let gyro = opt_rows(gyro, "gyro")?;
@@ -168,7 +199,14 @@ pub fn calibrate(
     input.gyro = gyro.as_ref().map(|a| a.rows()).transpose()?;
     input.time = time.as_ref().map(|a| a.flat()).transpose()?;
     input.turns = labels.as_deref();
-    let cal = crate::errors::detach_interruptible(py, || core_calibrate(method, &input, &opts))?;
+    let mut cal =
+        crate::errors::detach_interruptible(py, || core_calibrate(method, &input, &opts))?;
+    if let Some(m) = model {
+        let (rep, warnings) =
+            magcal_core::earth_model::compare(&cal, m.0, &m.1, &m.2, mag_unit);
+        cal.warnings.extend(warnings);
+        cal.earth_field = Some(rep);
+    }
     Ok(PyCalibration::new(cal))
 }
 
@@ -661,6 +699,28 @@ impl PyCalibration {
     #[getter]
     fn uncertainty(&self) -> Option<PyUncertainty> {
         self.cal.uncertainty.clone().map(|u| PyUncertainty { u })
+    }
+
+    /// How the handedness, hemisphere and accelerometer sign were settled
+    /// (the JSON's ``conventions`` dict), or None.
+    #[getter]
+    fn conventions<'py>(&self, py: Python<'py>) -> PyResult<Option<Bound<'py, PyAny>>> {
+        self.cal
+            .conventions
+            .as_ref()
+            .map(|c| crate::convert::serde_to_py(py, c))
+            .transpose()
+    }
+
+    /// The World Magnetic Model's field at the location and how the data
+    /// compare (the JSON's ``earth_field`` dict), or None.
+    #[getter]
+    fn earth_field<'py>(&self, py: Python<'py>) -> PyResult<Option<Bound<'py, PyAny>>> {
+        self.cal
+            .earth_field
+            .as_ref()
+            .map(|c| crate::convert::serde_to_py(py, c))
+            .transpose()
     }
 
     /// Corrects raw samples: ``matrix @ (x - offset)`` for one sample of

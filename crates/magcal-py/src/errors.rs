@@ -441,6 +441,11 @@ pub fn classify(e: &Error) -> (Class, &'static str, Vec<(&'static str, Detail)>)
             "DataCondition",
             vec![("reason", Text(msg.clone()))],
         ),
+        Error::Conventions(msg) => (
+            Class::Degenerate,
+            "Conventions",
+            vec![("reason", Text(msg.clone()))],
+        ),
         Error::Interrupted => (Class::Magcal, "Interrupted", vec![]),
         // `Error` is #[non_exhaustive]: a variant added to the core later
         // is still a MagcalError, with its Debug text as the only detail.

@@ -24,6 +24,7 @@
 
 pub mod blocks;
 pub mod calibration;
+pub mod conventions_py;
 pub mod convert;
 pub mod errors;
 mod fmt;

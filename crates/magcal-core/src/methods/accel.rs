@@ -30,6 +30,7 @@
 
 use nalgebra::{DMatrix, Matrix3, Rotation3, SMatrix, SVector, Vector3};
 
+use crate::conventions::{AccelConvention, ConventionOptions, SignSource};
 use crate::error::{Error, Result};
 use crate::fit::Solver;
 use crate::methods::paper::{Step1, step1};
@@ -102,6 +103,11 @@ pub struct AccelResult {
     pub termination: Termination,
     /// Step 1 on all samples (the starting point).
     pub step1: Step1,
+    /// The accelerometer's convention used, as a sign: `+1` specific
+    /// force (gravity is `−a`), `−1` gravity (gravity is `+a`).
+    pub accel_sign: f64,
+    /// How the signs were settled.
+    pub conventions: Option<crate::conventions::ConventionsReport>,
 }
 
 /// Indices of near-static samples and their gravity directions.
@@ -162,8 +168,8 @@ fn check_gravity_spread(dirs: &[Vector3<f64>]) -> Result<()> {
     Ok(())
 }
 
-/// The linear solve for `W = Dᵀ / c` and its projection onto a rotation.
-fn linear_alignment(ys: &[Vector3<f64>], ds: &[Vector3<f64>]) -> Result<(Matrix3<f64>, f64)> {
+/// The linear solve for `W = Dᵀ / c`.
+fn linear_w(ys: &[Vector3<f64>], ds: &[Vector3<f64>]) -> Result<Matrix3<f64>> {
     let m = ys.len();
     let mut a = vec![0.0; m * 9];
     for (i, (y, d)) in ys.iter().zip(ds).enumerate() {
@@ -179,19 +185,22 @@ fn linear_alignment(ys: &[Vector3<f64>], ds: &[Vector3<f64>]) -> Result<(Matrix3
         return Err(Error::GravityNotVaried { ratio: sol.rcond });
     }
     let e = &sol.solution;
-    let mut w = Matrix3::new(e[0], e[1], e[2], e[3], e[4], e[5], e[6], e[7], e[8]);
-    let mut sign = 1.0;
-    if w.determinant() < 0.0 {
-        w = -w;
-        sign = -1.0;
-    }
-    // W = Dᵀ / c: the nearest rotation to W is Dᵀ, its scale 1/|c|.
+    Ok(Matrix3::new(
+        e[0], e[1], e[2], e[3], e[4], e[5], e[6], e[7], e[8],
+    ))
+}
+
+/// `W = Dᵀ / c` projected for a hemisphere `h` (the sign of c) and a
+/// handedness `m` (det D): `h W` is `Dᵀ / |c|`; its nearest orthogonal
+/// matrix with determinant `m` is Dᵀ (SVD), its scale `1/|c|`.
+fn project_w(w: &Matrix3<f64>, h: f64, m: f64) -> (Matrix3<f64>, f64) {
+    let w = w * h;
     let svd = w.svd(true, true);
     let (u, vt) = (svd.u.expect("u"), svd.v_t.expect("v"));
-    let fix = (u * vt).determinant().signum();
+    let fix = (u * vt).determinant().signum() * m;
     let r = u * Matrix3::from_diagonal(&Vector3::new(1.0, 1.0, fix)) * vt;
     let scale = svd.singular_values.mean();
-    Ok((r.transpose(), sign / scale))
+    (r.transpose(), h / scale)
 }
 
 /// Number of refined parameters: x0 (3), U upper (6), δ (3), c (1).
@@ -482,6 +491,25 @@ pub fn calibrate(
     gyro: Option<&[[f64; 3]]>,
     opts: &AccelOptions,
 ) -> Result<AccelResult> {
+    calibrate_with_conventions(mag, accel, gyro, opts, &ConventionOptions::default())
+}
+
+/// [`calibrate`] with the user's statements about the signs
+/// ([`crate::conventions`]): the data give `sign(det W)`, the product of
+/// the handedness, the hemisphere and the accelerometer's convention; two
+/// stated (or defaulted: specific force) settle the third, and the
+/// rotation is taken proper or improper accordingly.
+///
+/// # Errors
+/// As [`calibrate`], and [`Error::Conventions`] when the signs are not
+/// settled.
+pub fn calibrate_with_conventions(
+    mag: &[[f64; 3]],
+    accel: &[[f64; 3]],
+    gyro: Option<&[[f64; 3]]>,
+    opts: &AccelOptions,
+    conv: &ConventionOptions,
+) -> Result<AccelResult> {
     if accel.len() != mag.len() {
         return Err(Error::LengthMismatch {
             what: "the accelerometer",
@@ -499,6 +527,14 @@ pub fn calibrate(
         });
     }
     check_gravity_spread(&static_dirs)?;
+    // The accelerometer's convention as stated (specific force unless
+    // told): gravity's direction is `−a_sign · a / |a|`.
+    let a_assumed = conv.accel_convention.map_or(1.0, AccelConvention::sign);
+    let mut static_dirs = static_dirs;
+    if a_assumed < 0.0 {
+        static_dirs.iter_mut().for_each(|d| *d = -*d);
+    }
+    let mut settled: Option<(crate::conventions::Settled, crate::conventions::Evidence)> = None;
 
     let mut rejected: Vec<usize> = Vec::new();
     let mut keep = vec![true; mag.len()];
@@ -526,7 +562,46 @@ pub fn calibrate(
             .iter()
             .map(|&i| u * (Vector3::from(mag[i]) - offset))
             .collect();
-        let (rot0, c0) = linear_alignment(&ys, &dirs)?;
+        let mut w = linear_w(&ys, &dirs)?;
+        let (h, m) = match &settled {
+            Some((st, _)) => (st.h, st.m),
+            None => {
+                let det_sign = if w.determinant() < 0.0 { -1.0 } else { 1.0 };
+                // |I| and its σ from the proper reading's dot residuals.
+                let (r, c) = project_w(&w, det_sign, 1.0);
+                let mut res: Vec<f64> =
+                    ys.iter().zip(&dirs).map(|(y, d)| (r * y).dot(d) - c).collect();
+                let sd = median_and_sigma_in_place(&mut res).1;
+                let abs_i = c.abs().min(1.0).asin();
+                let e = crate::conventions::Evidence {
+                    product: det_sign * a_assumed,
+                    abs_inclination: abs_i,
+                    sigma: sd / (ys.len() as f64).sqrt() / abs_i.cos().max(1e-3),
+                    third: a_assumed,
+                    third_source: if conv.accel_convention.is_some() {
+                        SignSource::Stated
+                    } else {
+                        SignSource::Default
+                    },
+                    accel: true,
+                };
+                let words = || {
+                    let (rm, _) = project_w(&w, 1.0, -1.0);
+                    crate::conventions::mirrored_words(&(rm * u))
+                };
+                let st = crate::conventions::settle(&e, conv, &words)?;
+                if st.k != a_assumed {
+                    // The accelerometer reports the other sign: flip gravity.
+                    static_dirs.iter_mut().for_each(|d| *d = -*d);
+                    dirs.iter_mut().for_each(|d| *d = -*d);
+                    w = -w;
+                }
+                let hm = (st.h, st.m);
+                settled = Some((st, e));
+                hm
+            }
+        };
+        let (rot0, c0) = project_w(&w, h, m);
         let mut sphere_x = Vec::with_capacity(mag.len());
         for (x, &k) in mag.iter().zip(&keep) {
             if k {
@@ -650,6 +725,8 @@ pub fn calibrate(
             iterations,
             termination,
             step1: s1.clone(),
+            accel_sign: a_assumed,
+            conventions: None,
         });
         keep = new_keep;
         if !changed {
@@ -657,7 +734,12 @@ pub fn calibrate(
         }
     }
     let _ = rejected;
-    result.ok_or_else(|| Error::InvalidArgument("no refinement round ran".into()))
+    let mut result = result.ok_or_else(|| Error::InvalidArgument("no refinement round ran".into()))?;
+    if let Some((st, e)) = settled {
+        result.accel_sign = st.k;
+        result.conventions = Some(crate::conventions::report(&st, &e, Vec::new(), &result.correction));
+    }
+    Ok(result)
 }
 
 use crate::calibration::{Method, ParamValue, StepReport};
@@ -688,7 +770,7 @@ impl Estimator for AccelMethod {
         };
         let mut ao = opts.accel.clone();
         ao.robust = opts.robust;
-        let r = calibrate(mag, acc, input.gyro, &ao)?;
+        let r = calibrate_with_conventions(mag, acc, input.gyro, &ao, &opts.conventions)?;
         let mut params = rotation_params(&r.rotation);
         params.push((
             "inclination_deg".into(),
@@ -704,7 +786,7 @@ impl Estimator for AccelMethod {
         for &i in &r.static_indices {
             if !r.rejected.contains(&i) {
                 let a = Vector3::from(acc[i]);
-                let d = -a / a.norm();
+                let d = -a * r.accel_sign / a.norm();
                 verticals[i] = Some([d.x, d.y, d.z]);
             }
         }
@@ -734,6 +816,7 @@ impl Estimator for AccelMethod {
             r.step1.fit.rcond,
             Method::Accel,
         );
+        o.conventions = r.conventions.clone();
         o.warnings.push(
                 "the alignment is to the accelerometer's frame: it is the body frame to the extent the accelerometer is aligned to it"
                     .into(),

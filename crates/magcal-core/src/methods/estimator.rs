@@ -36,6 +36,9 @@ pub(crate) struct Outcome {
     pub(crate) rcond: f64,
     pub(crate) method: Method,
     pub(crate) warnings: Vec<String>,
+    /// How the signs were settled (set by `accel`; the pipeline settles
+    /// the turn methods').
+    pub(crate) conventions: Option<crate::conventions::ConventionsReport>,
 }
 
 impl Outcome {
@@ -58,6 +61,7 @@ impl Outcome {
             rcond,
             method,
             warnings: Vec::new(),
+            conventions: None,
         }
     }
 }

@@ -8,13 +8,18 @@
 //! rotation that best maps the three measured normals onto the three body
 //! axes is Wahba's problem, solved by one SVD with the determinant fixed.
 //!
-//! The sign of the vertical field (down in the northern hemisphere when the
-//! axes point down, up in the southern one or when the axes point up) is
-//! read from the data: each normal is oriented towards its circle (so
-//! `n_k · y > 0`), and `D n_k = σ e_k` with one common sign σ. Only one σ
-//! gives a proper rotation with a small residual; if neither does, the
-//! axes are left-handed or the turns are mislabelled, and the data are
-//! refused.
+//! Each normal is oriented towards its circle (so `n_k · y > 0`), and
+//! `D n_k = σ e_k` with one common sign σ; of the two σ the one whose
+//! proper rotation leaves the smaller residual is taken. The residual
+//! refuses turns that do not fit three perpendicular body axes at all
+//! (mislabelled turns). It cannot refuse a mirrored (left-handed) sensor:
+//! for one, the *other* σ gives a proper rotation `−D` that fits exactly as
+//! well — the data determine only the product of the handedness, the
+//! hemisphere and the held axes' pointing. σ is therefore not the
+//! hemisphere: the pipeline settles the signs from the statements
+//! (`--hemisphere`, `--location`, `--mag-handedness`) and the data
+//! ([`crate::conventions`]), refuses when they are not settled, and turns
+//! the correction into the mirrored one (det T < 0) when they say so.
 
 use nalgebra::{Matrix3, SymmetricEigen, Vector3};
 

@@ -112,8 +112,18 @@ impl TurnSamples {
                 });
             }
             let gap = out.largest_gap_deg(axis);
+            // A complete turn about another sensor axis (swapped or
+            // negated axes, a sensor mounted turned) is not an incomplete
+            // turn: judge it in its own plane, and leave the axes to the
+            // alignment and the sign checks (crate::conventions).
             if gap > MAX_TURN_GAP_DEG {
-                return Err(Error::IncompleteTurn { axis, gap_deg: gap });
+                let own = own_plane_gap_deg(out.turn(axis));
+                if own > MAX_TURN_GAP_DEG {
+                    return Err(Error::IncompleteTurn {
+                        axis,
+                        gap_deg: gap.min(own),
+                    });
+                }
             }
         }
         Ok(out)
@@ -145,6 +155,33 @@ impl TurnSamples {
         }
         largest_circular_gap(&angles).to_degrees()
     }
+}
+
+/// Largest gap, degrees, between the angles of `points` about the normal
+/// of their own best-fit plane (360 for fewer than three points).
+fn own_plane_gap_deg(points: &[Vector3<f64>]) -> f64 {
+    if points.len() < 3 {
+        return 360.0;
+    }
+    let c = points.iter().sum::<Vector3<f64>>() / points.len() as f64;
+    let mut scatter = Matrix3::zeros();
+    for p in points {
+        let d = p - c;
+        scatter += d * d.transpose();
+    }
+    let eig = nalgebra::SymmetricEigen::new(scatter);
+    let k = eig.eigenvalues.imin();
+    let n = eig.eigenvectors.column(k).into_owned();
+    let u = n.cross(&if n.x.abs() < 0.9 { Vector3::x() } else { Vector3::y() }).normalize();
+    let v = n.cross(&u);
+    let angles: Vec<f64> = points
+        .iter()
+        .map(|p| {
+            let d = p - c;
+            d.dot(&v).atan2(d.dot(&u))
+        })
+        .collect();
+    largest_circular_gap(&angles).to_degrees()
 }
 
 /// The largest gap between angles (radians, in `[−π, π]`, at least two)

@@ -25,7 +25,7 @@ pub mod paper;
 pub mod robust;
 
 mod ellipsoid;
-mod estimator;
+pub(crate) mod estimator;
 mod pipeline;
 
 pub use pipeline::check_saturation;
@@ -99,6 +99,9 @@ pub struct Options {
     /// Bootstrap runs for the uncertainty of methods without their own
     /// covariance (0: no uncertainty for them).
     pub bootstrap_runs: usize,
+    /// What the user states about handedness, hemisphere and the
+    /// accelerometer's sign ([`crate::conventions`]).
+    pub conventions: crate::conventions::ConventionOptions,
 }
 
 /// Largest [`Options::bootstrap_runs`] accepted (each run is a full
@@ -150,6 +153,7 @@ impl Default for Options {
             normalization: paper::Normalization::PreserveVolume,
             robust: true,
             bootstrap_runs: 16,
+            conventions: crate::conventions::ConventionOptions::default(),
         }
     }
 }
@@ -264,8 +268,10 @@ pub fn calibrate(method: Method, input: &Input<'_>, opts: &Options) -> Result<Ca
                 });
                 chosen = Some(cal);
             }
-            // Ctrl-C ends `auto`, not just the candidate that was running.
+            // Ctrl-C ends `auto`, not just the candidate that was running;
+            // so do unsettled signs (every method would be as wrong).
             Err(e) if crate::interrupt::requested() => return Err(e),
+            Err(e @ Error::Conventions(_)) => return Err(e),
             Err(e) => {
                 candidates.push(AutoCandidate {
                     method: m,

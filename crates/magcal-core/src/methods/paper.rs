@@ -371,15 +371,49 @@ impl Estimator for PaperMethod {
         let labels = need_labels(labels)?;
         let mut p = opts.paper.clone();
         p.normalization = Normalization::UnitField;
-        let r = calibrate_detailed(mag, labels, &p)?;
-        Ok(Outcome::new(
-            r.calibration.offset,
-            r.calibration.matrix,
+        // The paper's steps find small misalignments only: sensor axes a
+        // signed permutation away from the body's (swapped or negated
+        // axes, a sensor mounted turned) are remapped first, by the
+        // nearest proper signed permutation to the closed-form alignment
+        // (full), and the correction composed back: T = T̃ P, x0 = Pᵀ x̃0.
+        // The pipeline then settles the signs as for every turn method.
+        let perm = crate::methods::full::run_full(mag, labels)
+            .ok()
+            .map(|(_, _, a)| crate::conventions::nearest_signed_permutation(&a.rotation, Some(1.0)))
+            .filter(|pm| *pm != Matrix3::identity());
+        let Some(pm) = perm else {
+            let r = calibrate_detailed(mag, labels, &p)?;
+            return Ok(Outcome::new(
+                r.calibration.offset,
+                r.calibration.matrix,
+                r.calibration.steps,
+                None,
+                None,
+                r.step1.fit.rcond,
+                Method::Paper,
+            ));
+        };
+        let remapped: Vec<[f64; 3]> = mag
+            .iter()
+            .map(|x| {
+                let v = pm * Vector3::from(*x);
+                [v.x, v.y, v.z]
+            })
+            .collect();
+        let r = calibrate_detailed(&remapped, labels, &p)?;
+        let mut o = Outcome::new(
+            pm.transpose() * r.calibration.offset,
+            r.calibration.matrix * pm,
             r.calibration.steps,
             None,
             None,
             r.step1.fit.rcond,
             Method::Paper,
-        ))
+        );
+        o.warnings.push(format!(
+            "the sensor axes are far from the body axes ({}): the paper's steps ran on the axes remapped that way, and the correction includes the remapping",
+            crate::conventions::permutation_words(&pm)
+        ));
+        Ok(o)
     }
 }

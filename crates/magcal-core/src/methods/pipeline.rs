@@ -221,6 +221,32 @@ pub(crate) fn calibrate_one(
     }
     let rejected = keep.iter().filter(|k| !**k).count();
 
+    // Signs (handedness, hemisphere, held axes) of the turn methods: the
+    // correction is right up to a diagonal sign matrix G (crate::conventions).
+    let mut sign_fix = Matrix3::identity();
+    if out.method.needs_turns()
+        && let Some(l) = labels.as_deref()
+    {
+        let kept_mag = subset(mag, &keep);
+        let kept_labels = subset(l, &keep);
+        let pointing = match (&detection, input.accel) {
+            (Some(d), _) => held_pointing(&d.turns),
+            (None, Some(a)) => crate::conventions::pointing_from_accel(&subset(a, &keep), &kept_labels),
+            (None, None) => None,
+        };
+        let (g, rep) = crate::conventions::settle_turns(
+            &kept_mag,
+            &kept_labels,
+            &out.offset,
+            &out.t_unit,
+            pointing,
+            &opts.conventions,
+        )?;
+        crate::conventions::apply_sign_fix(&mut out, &g, &rep);
+        sign_fix = g;
+        out.conventions = Some(rep);
+    }
+
     // Output scale.
     let scale = match opts.normalization {
         paper::Normalization::UnitField => 1.0,
@@ -300,7 +326,7 @@ pub(crate) fn calibrate_one(
                     gyro: boot_gyro.as_deref(),
                     time: None,
                 };
-                run(m, &inp, boot_labels.as_deref(), &ro).map(|o| (o.offset, o.t_unit))
+                run(m, &inp, boot_labels.as_deref(), &ro).map(|o| (o.offset, sign_fix * o.t_unit))
             };
             let heading_observable = !matches!(m, Method::Sphere | Method::Diag | Method::Sym);
             let inc = out
@@ -336,5 +362,23 @@ pub(crate) fn calibrate_one(
     }
     cal.quality = Some(quality);
     cal.uncertainty = uncertainty;
+    if let Some(rep) = out.conventions.take() {
+        if let Some(w) = crate::conventions::mirrored_warning(&rep) {
+            cal.warnings.push(w);
+        }
+        cal.conventions = Some(rep);
+    }
     Ok(cal)
+}
+
+/// The held axes' pointing (`+1` down) from the detected turns, when every
+/// axis has one.
+fn held_pointing(turns: &[crate::quality::DetectedTurn]) -> Option<[f64; 3]> {
+    let mut p = [0.0; 3];
+    for t in turns {
+        if t.pointing != 0 && p[t.axis.index()] == 0.0 {
+            p[t.axis.index()] = f64::from(t.pointing.signum());
+        }
+    }
+    p.iter().all(|v| *v != 0.0).then_some(p)
 }
