@@ -179,7 +179,11 @@ fn accel_every_improper_permutation_in_both_hemispheres_is_calibrated_when_state
             assert_eq!(c["hemisphere"], h);
             assert_eq!(c["hemisphere_from"], "stated");
             let named = c["nearest_permutation"].as_str().unwrap();
-            assert!(named.contains(&words(p)), "{h} {p}: {named} vs {}", words(p));
+            assert!(
+                named.contains(&words(p)),
+                "{h} {p}: {named} vs {}",
+                words(p)
+            );
             let w = doc["warnings"].to_string();
             assert!(w.contains("the magnetometer is mirrored"), "{w}");
         }
@@ -229,7 +233,10 @@ fn accel_proper_sensor_south_and_gravity_accelerometer() {
     let (o, _) = calibrate_json(&csv, &["--method", "accel"]);
     assert_eq!(o.status.code(), Some(1));
     let err = text(&o.stderr);
-    assert!(err.contains("southern hemisphere: `--hemisphere south`"), "{err}");
+    assert!(
+        err.contains("southern hemisphere: `--hemisphere south`"),
+        "{err}"
+    );
     let (o, doc) = calibrate_json(&csv, &["--method", "accel", "--hemisphere", "south"]);
     let doc = doc.unwrap_or_else(|| panic!("{}", text(&o.stderr)));
     assert!(misfit(&matrix(&doc), &id, &s) < tol("accel"));
@@ -269,7 +276,11 @@ fn accel_proper_sensor_south_and_gravity_accelerometer() {
         ],
     );
     assert_eq!(o.status.code(), Some(1));
-    assert!(text(&o.stderr).contains("contradict"), "{}", text(&o.stderr));
+    assert!(
+        text(&o.stderr).contains("contradict"),
+        "{}",
+        text(&o.stderr)
+    );
 }
 
 /// A few improper permutations: a swap, a negation, a negated 3-cycle.
@@ -299,9 +310,17 @@ fn turn_methods_with_swapped_or_negated_axes_and_turn_labels() {
                 assert!(e < tol(method), "{method} {h} {p}: misfit {e}");
                 let c = &doc["conventions"];
                 assert_eq!(c["mag_handedness"], "mirrored");
-                assert!(c["nearest_permutation"].as_str().unwrap().contains(&words(p)));
+                assert!(
+                    c["nearest_permutation"]
+                        .as_str()
+                        .unwrap()
+                        .contains(&words(p))
+                );
                 let held = c["held_axes"].to_string();
-                assert!(held.contains("\"down\"") && held.contains("assumed"), "{held}");
+                assert!(
+                    held.contains("\"down\"") && held.contains("assumed"),
+                    "{held}"
+                );
                 if h == "north" {
                     // Unstated: refused, the permutation named, no 180°.
                     let (o, _) = calibrate_json(&csv, &["--method", method]);
@@ -332,7 +351,14 @@ fn turn_only_data_with_one_axis_held_up() {
         // Handedness and hemisphere stated: still which axis is unknown.
         let (o, _) = calibrate_json(
             &csv,
-            &["--method", method, "--hemisphere", "north", "--mag-handedness", "proper"],
+            &[
+                "--method",
+                method,
+                "--hemisphere",
+                "north",
+                "--mag-handedness",
+                "proper",
+            ],
         );
         assert_eq!(o.status.code(), Some(1), "{method}");
         assert!(text(&o.stderr).contains("--held-up"));
@@ -373,7 +399,14 @@ fn location_settles_the_hemisphere_checks_inclination_and_gives_declination() {
     let csv = write_csv(dir.path(), "hobart.csv", &s, &id, Some(1.0));
     let (o, doc) = calibrate_json(
         &csv,
-        &["--method", "accel", "--location", "-42.88,147.33,50", "--date", "2026-03-01"],
+        &[
+            "--method",
+            "accel",
+            "--location",
+            "-42.88,147.33,50",
+            "--date",
+            "2026-03-01",
+        ],
     );
     let doc = doc.unwrap_or_else(|| panic!("{}", text(&o.stderr)));
     assert!(misfit(&matrix(&doc), &id, &s) < tol("accel"));
@@ -392,23 +425,40 @@ fn location_settles_the_hemisphere_checks_inclination_and_gives_declination() {
     let d = ef["expected"]["declination_deg"].as_f64().unwrap();
     assert!((d - model.declination_deg).abs() < 1e-9);
     let diff = ef["inclination_difference_deg"].as_f64().unwrap();
-    let warned = doc["warnings"].to_string().contains("differs from the model");
+    let warned = doc["warnings"]
+        .to_string()
+        .contains("differs from the model");
     assert_eq!(warned, diff.abs() > 5.0, "{diff}");
-    // Munich: inclination about 64.5 deg, so the simulated 71 is off by more
+    // Madrid: inclination about 55 deg, so the simulated 71 is off by more
     // than 5 degrees: a warning, not a refusal.
     let s = sim(11, 71.0, Pointing::Down);
     let csv = write_csv(dir.path(), "munich.csv", &s, &id, Some(1.0));
-    let (o, doc) = calibrate_json(&csv, &["--method", "accel", "--location", "48.14,11.58"]);
+    let (o, doc) = calibrate_json(&csv, &["--method", "accel", "--location", "40.42,-3.70"]);
     let doc = doc.unwrap_or_else(|| panic!("{}", text(&o.stderr)));
-    assert!(doc["warnings"].to_string().contains("differs from the model"));
+    assert!(
+        doc["warnings"]
+            .to_string()
+            .contains("differs from the model")
+    );
     assert_eq!(doc["earth_field"]["date_from"], "today");
     // Outside the model's dates: said, not refused.
     let (o, doc) = calibrate_json(
         &csv,
-        &["--method", "accel", "--location", "48.14,11.58", "--date", "2035-01-01"],
+        &[
+            "--method",
+            "accel",
+            "--location",
+            "48.14,11.58",
+            "--date",
+            "2035-01-01",
+        ],
     );
     let doc = doc.unwrap_or_else(|| panic!("{}", text(&o.stderr)));
-    assert!(doc["warnings"].to_string().contains("does not cover 2035-01-01"));
+    assert!(
+        doc["warnings"]
+            .to_string()
+            .contains("does not cover 2035-01-01")
+    );
     // A stated hemisphere that contradicts the location: usage error.
     let o = run(&[
         "calibrate",
@@ -453,7 +503,10 @@ fn location_settles_the_hemisphere_checks_inclination_and_gives_declination() {
         let mut lines = out.lines().filter(|l| !l.starts_with('#'));
         let header: Vec<&str> = lines.next().unwrap().split(',').collect();
         let hi = header.iter().position(|c| *c == "heading_deg").unwrap();
-        let ti = header.iter().position(|c| *c == "true_heading_deg").unwrap();
+        let ti = header
+            .iter()
+            .position(|c| *c == "true_heading_deg")
+            .unwrap();
         let mut checked = 0;
         for l in lines.take(500) {
             let f: Vec<&str> = l.split(',').collect();

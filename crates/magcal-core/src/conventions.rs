@@ -387,8 +387,16 @@ pub(crate) fn settle(
                         Handedness::from_sign(m).as_str(),
                         Hemisphere::from_sign(h).as_str(),
                         third_name,
-                        if e.accel { "stated" } else { "stated or measured" },
-                        if e.product * e.third > 0.0 { "down" } else { "up" },
+                        if e.accel {
+                            "stated"
+                        } else {
+                            "stated or measured"
+                        },
+                        if e.product * e.third > 0.0 {
+                            "down"
+                        } else {
+                            "up"
+                        },
                     )));
                 }
                 k = -k;
@@ -447,7 +455,8 @@ pub(crate) fn settle(
                 });
             }
             let mut readings = vec![
-                "the southern hemisphere: `--hemisphere south` (or `--location LAT,LON`)".to_string(),
+                "the southern hemisphere: `--hemisphere south` (or `--location LAT,LON`)"
+                    .to_string(),
                 format!(
                     "mirrored axes: {} — fix them in the driver or wiring, or state `--mag-handedness mirrored` with the hemisphere",
                     mirror_words()
@@ -709,7 +718,11 @@ pub(crate) fn settle_turns(
             "with a {} magnetometer in the {} hemisphere the data say that one held axis (or all three) pointed up during its turn, not down as {}: which one, the data cannot tell — state it with --held-up AXES (e.g. --held-up x)",
             Handedness::from_sign(settled.m).as_str(),
             Hemisphere::from_sign(settled.h).as_str(),
-            if s_from == SignSource::Default { "assumed" } else { "given" },
+            if s_from == SignSource::Default {
+                "assumed"
+            } else {
+                "given"
+            },
         )));
     }
     if settled.k_from == SignSource::Derived {
@@ -758,7 +771,6 @@ pub(crate) fn settle_turns(
     Ok((g, rep))
 }
 
-
 /// Applies the sign matrix `G` of [`settle_turns`] to a method's outcome:
 /// `T ← G T`, the inclination's sign to the settled hemisphere, and the
 /// covariance of `(x0, T)` to the flipped rows.
@@ -777,7 +789,13 @@ pub(crate) fn apply_sign_fix(
         && c.parameters[0] == "offset_x"
     {
         // offset (3) then T row-major: row i flips with g_i.
-        let sign = |p: usize| if p < 3 { 1.0 } else { g[((p - 3) / 3, (p - 3) / 3)] };
+        let sign = |p: usize| {
+            if p < 3 {
+                1.0
+            } else {
+                g[((p - 3) / 3, (p - 3) / 3)]
+            }
+        };
         for (i, row) in c.matrix.iter_mut().enumerate() {
             for (j, v) in row.iter_mut().enumerate() {
                 *v *= sign(i) * sign(j);
@@ -789,10 +807,7 @@ pub(crate) fn apply_sign_fix(
 /// Which way each held axis pointed (`+1` down) during its labelled turn,
 /// by the accelerometer (specific force: gravity is `−a`); `None` unless
 /// every turn has a clear mean.
-pub(crate) fn pointing_from_accel(
-    accel: &[[f64; 3]],
-    labels: &[Option<Axis>],
-) -> Option<[f64; 3]> {
+pub(crate) fn pointing_from_accel(accel: &[[f64; 3]], labels: &[Option<Axis>]) -> Option<[f64; 3]> {
     let mut sum = [0.0f64; 3];
     let mut count = [0usize; 3];
     for (a, l) in accel.iter().zip(labels) {

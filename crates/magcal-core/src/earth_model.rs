@@ -250,7 +250,12 @@ pub fn expected_field(
         f64::from(b.get::<nanotesla>())
     };
     Ok(ExpectedField {
-        model: if date.year >= 2025 { "WMM2025" } else { "WMM2020" }.to_string(),
+        model: if date.year >= 2025 {
+            "WMM2025"
+        } else {
+            "WMM2020"
+        }
+        .to_string(),
         location: *location,
         date: date.to_string(),
         strength_nt: nt(f.f()),
@@ -414,9 +419,21 @@ mod tests {
             let m = expected_field(&loc, date_of(year)).unwrap();
             assert_eq!(m.model, "WMM2025");
             // Published to 0.01 degrees: 0.005 of rounding plus f32.
-            assert!((m.declination_deg - d).abs() <= 0.01, "{year} {lat} {lon}: D {} vs {d}", m.declination_deg);
-            assert!((m.inclination_deg - i).abs() <= 0.01, "{year} {lat} {lon}: I {} vs {i}", m.inclination_deg);
-            assert!((m.strength_nt - f).abs() <= 1.0, "{year} {lat} {lon}: F {} vs {f}", m.strength_nt);
+            assert!(
+                (m.declination_deg - d).abs() <= 0.01,
+                "{year} {lat} {lon}: D {} vs {d}",
+                m.declination_deg
+            );
+            assert!(
+                (m.inclination_deg - i).abs() <= 0.01,
+                "{year} {lat} {lon}: I {} vs {i}",
+                m.inclination_deg
+            );
+            assert!(
+                (m.strength_nt - f).abs() <= 1.0,
+                "{year} {lat} {lon}: F {} vs {f}",
+                m.strength_nt
+            );
         }
     }
 

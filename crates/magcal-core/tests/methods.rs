@@ -343,15 +343,18 @@ fn degenerate_data_are_refused_with_typed_errors() {
         "{e}"
     );
     // A left-handed sensor (one axis sign flipped) is indistinguishable
-    // from a right-handed one in the other hemisphere turned over: it
-    // calibrates, with a warning that says so.
+    // from a right-handed one in the other hemisphere turned over: with
+    // nothing stated it is refused, the readings named; with the hemisphere
+    // stated it is calibrated as mirrored (det T < 0), with a warning.
     let flipped: Vec<[f64; 3]> = s.mag.iter().map(|x| [x[0], -x[1], x[2]]).collect();
-    let cal = calibrate(
-        Method::Full,
-        &Input::new(&flipped).with_turns(&s.turns),
-        &opts,
-    )
-    .unwrap();
+    let input = Input::new(&flipped).with_turns(&s.turns);
+    let e = calibrate(Method::Full, &input, &opts).unwrap_err();
+    assert!(matches!(e, Error::Conventions(_)), "{e}");
+    assert!(e.to_string().contains("my looks negated"), "{e}");
+    let mut north = opts.clone();
+    north.conventions.hemisphere = Some(magcal_core::conventions::Hemisphere::North);
+    let cal = calibrate(Method::Full, &input, &north).unwrap();
+    assert!(cal.matrix.determinant() < 0.0);
     assert!(
         cal.warnings.iter().any(|w| w.contains("left-handed")),
         "{:?}",
@@ -388,7 +391,8 @@ fn degenerate_data_are_refused_with_typed_errors() {
 }
 
 #[test]
-fn southern_hemisphere_and_axes_up_are_decided_from_the_data() {
+fn southern_hemisphere_and_axes_up_are_refused_unless_stated() {
+    use magcal_core::conventions::Hemisphere;
     for (inc, pointing) in [
         (-60.0, magcal_core::simulate::Pointing::Down),
         (65.0, magcal_core::simulate::Pointing::Up),
@@ -399,11 +403,29 @@ fn southern_hemisphere_and_axes_up_are_decided_from_the_data() {
             t.pointing = pointing;
         }
         let s = simulate(&cfg).unwrap();
-        for m in [Method::Full, Method::Mle] {
-            let e = err(&s, m, &Input::new(&s.mag).with_turns(&s.turns));
-            assert!(e < 0.3, "I = {inc}, {pointing:?}, {m}: {e:.4} deg");
+        // What settles it: the hemisphere, or the held axes' pointing.
+        let mut stated = Options::default();
+        if inc < 0.0 {
+            stated.conventions.hemisphere = Some(Hemisphere::South);
+        } else {
+            stated.conventions.held_axes_up = Some(Axis::ALL.to_vec());
         }
-        let e = err(&s, Method::Accel, &Input::new(&s.mag).with_accel(&s.accel));
+        for m in [Method::Full, Method::Mle] {
+            let input = Input::new(&s.mag).with_turns(&s.turns);
+            let e = calibrate(m, &input, &Options::default()).unwrap_err();
+            assert!(matches!(e, Error::Conventions(_)), "{m}: {e}");
+            let cal = calibrate(m, &input, &stated).unwrap();
+            let e = s.truth.heading_error_deg(&cal.offset, &cal.matrix);
+            assert!(e < 0.3, "I = {inc}, {pointing:?}, {m}: {e:.4} deg");
+            assert!(cal.matrix.determinant() > 0.0);
+        }
+        let input = Input::new(&s.mag).with_accel(&s.accel);
+        if inc < 0.0 {
+            let e = calibrate(Method::Accel, &input, &Options::default()).unwrap_err();
+            assert!(matches!(e, Error::Conventions(_)), "accel: {e}");
+        }
+        let cal = calibrate(Method::Accel, &input, &stated).unwrap();
+        let e = s.truth.heading_error_deg(&cal.offset, &cal.matrix);
         assert!(e < 0.05, "I = {inc}, {pointing:?}, accel: {e:.4} deg");
     }
 }

@@ -202,8 +202,7 @@ pub fn calibrate(
     let mut cal =
         crate::errors::detach_interruptible(py, || core_calibrate(method, &input, &opts))?;
     if let Some(m) = model {
-        let (rep, warnings) =
-            magcal_core::earth_model::compare(&cal, m.0, &m.1, &m.2, mag_unit);
+        let (rep, warnings) = magcal_core::earth_model::compare(&cal, m.0, &m.1, &m.2, mag_unit);
         cal.warnings.extend(warnings);
         cal.earth_field = Some(rep);
     }

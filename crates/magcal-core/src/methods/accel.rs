@@ -569,8 +569,11 @@ pub fn calibrate_with_conventions(
                 let det_sign = if w.determinant() < 0.0 { -1.0 } else { 1.0 };
                 // |I| and its σ from the proper reading's dot residuals.
                 let (r, c) = project_w(&w, det_sign, 1.0);
-                let mut res: Vec<f64> =
-                    ys.iter().zip(&dirs).map(|(y, d)| (r * y).dot(d) - c).collect();
+                let mut res: Vec<f64> = ys
+                    .iter()
+                    .zip(&dirs)
+                    .map(|(y, d)| (r * y).dot(d) - c)
+                    .collect();
                 let sd = median_and_sigma_in_place(&mut res).1;
                 let abs_i = c.abs().min(1.0).asin();
                 let e = crate::conventions::Evidence {
@@ -734,10 +737,16 @@ pub fn calibrate_with_conventions(
         }
     }
     let _ = rejected;
-    let mut result = result.ok_or_else(|| Error::InvalidArgument("no refinement round ran".into()))?;
+    let mut result =
+        result.ok_or_else(|| Error::InvalidArgument("no refinement round ran".into()))?;
     if let Some((st, e)) = settled {
         result.accel_sign = st.k;
-        result.conventions = Some(crate::conventions::report(&st, &e, Vec::new(), &result.correction));
+        result.conventions = Some(crate::conventions::report(
+            &st,
+            &e,
+            Vec::new(),
+            &result.correction,
+        ));
     }
     Ok(result)
 }

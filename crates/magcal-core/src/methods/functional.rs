@@ -172,7 +172,13 @@ fn own_plane_gap_deg(points: &[Vector3<f64>]) -> f64 {
     let eig = nalgebra::SymmetricEigen::new(scatter);
     let k = eig.eigenvalues.imin();
     let n = eig.eigenvectors.column(k).into_owned();
-    let u = n.cross(&if n.x.abs() < 0.9 { Vector3::x() } else { Vector3::y() }).normalize();
+    let u = n
+        .cross(&if n.x.abs() < 0.9 {
+            Vector3::x()
+        } else {
+            Vector3::y()
+        })
+        .normalize();
     let v = n.cross(&u);
     let angles: Vec<f64> = points
         .iter()

@@ -231,7 +231,9 @@ pub(crate) fn calibrate_one(
         let kept_labels = subset(l, &keep);
         let pointing = match (&detection, input.accel) {
             (Some(d), _) => held_pointing(&d.turns),
-            (None, Some(a)) => crate::conventions::pointing_from_accel(&subset(a, &keep), &kept_labels),
+            (None, Some(a)) => {
+                crate::conventions::pointing_from_accel(&subset(a, &keep), &kept_labels)
+            }
             (None, None) => None,
         };
         let (g, rep) = crate::conventions::settle_turns(
