@@ -197,6 +197,7 @@ pub fn render(cal: &Calibration, ctx: &Context) -> String {
         out.push('\n');
         write_uncertainty(&mut out, u);
     }
+    write_conventions(&mut out, cal);
 
     if !cal.warnings.is_empty() {
         out.push('\n');
@@ -224,6 +225,75 @@ pub fn render(cal: &Calibration, ctx: &Context) -> String {
         out.push_str(" over a level full turn\n");
     }
     out
+}
+
+/// The settled signs and the Earth field model, when there are any.
+fn write_conventions(out: &mut String, cal: &Calibration) {
+    if let Some(c) = &cal.conventions {
+        out.push('\n');
+        let _ = writeln!(out, "conventions:");
+        let _ = writeln!(
+            out,
+            "  {:<24}{} ({})",
+            "magnetometer",
+            c.mag_handedness.as_str(),
+            c.mag_handedness_from.as_str()
+        );
+        let _ = writeln!(
+            out,
+            "  {:<24}{} ({})",
+            "hemisphere",
+            c.hemisphere.as_str(),
+            c.hemisphere_from.as_str()
+        );
+        if let (Some(a), Some(f)) = (c.accel_convention, c.accel_convention_from) {
+            let _ = writeln!(
+                out,
+                "  {:<24}{} ({})",
+                "accelerometer",
+                a.as_str(),
+                f.as_str()
+            );
+        }
+        for h in &c.held_axes {
+            let _ = writeln!(
+                out,
+                "  {:<24}{} ({})",
+                format!("held axis {}", h.axis.as_str()),
+                h.pointing,
+                h.from.as_str()
+            );
+        }
+    }
+    if let Some(e) = &cal.earth_field
+        && let Some(f) = &e.expected
+    {
+        out.push('\n');
+        let _ = writeln!(
+            out,
+            "earth field ({} at {:.4}, {:.4}, {:.0} m, {}):",
+            f.model,
+            f.location.latitude_deg,
+            f.location.longitude_deg,
+            f.location.altitude_m,
+            f.date
+        );
+        let _ = writeln!(
+            out,
+            "  {:<24}{:+.2} deg (1 sigma {:.2}): true heading = magnetic heading + declination",
+            "declination", f.declination_deg, f.declination_sigma_deg
+        );
+        let _ = writeln!(
+            out,
+            "  {:<24}{:.2} deg (1 sigma {:.2})",
+            "inclination", f.inclination_deg, f.inclination_sigma_deg
+        );
+        let _ = writeln!(
+            out,
+            "  {:<24}{:.0} nT (1 sigma {:.0})",
+            "field strength", f.strength_nt, f.strength_sigma_nt
+        );
+    }
 }
 
 fn write_quality(out: &mut String, q: &magcal_core::quality::Quality) {

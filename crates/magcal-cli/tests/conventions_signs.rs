@@ -333,7 +333,7 @@ fn turn_methods_with_swapped_or_negated_axes_and_turn_labels() {
             }
         }
     }
-    eprintln!("turn methods worst misfit (paper, full, mle): {worst:.2e?}");
+    eprintln!("turn methods worst misfit (paper, full, mle): {worst:?}");
 }
 
 #[test]

@@ -618,6 +618,7 @@ pub(crate) fn mirrored_warning(rep: &ConventionsReport) -> Option<String> {
 ///
 /// `pointing` holds each held axis's pointing when known (from the
 /// accelerometer: `+1` down); `None` assumes down.
+#[allow(clippy::needless_range_loop)]
 pub(crate) fn settle_turns(
     mag: &[[f64; 3]],
     labels: &[Option<Axis>],
@@ -807,6 +808,7 @@ pub(crate) fn apply_sign_fix(
 /// Which way each held axis pointed (`+1` down) during its labelled turn,
 /// by the accelerometer (specific force: gravity is `−a`); `None` unless
 /// every turn has a clear mean.
+#[allow(clippy::needless_range_loop)]
 pub(crate) fn pointing_from_accel(accel: &[[f64; 3]], labels: &[Option<Axis>]) -> Option<[f64; 3]> {
     let mut sum = [0.0f64; 3];
     let mut count = [0usize; 3];
