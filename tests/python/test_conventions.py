@@ -40,9 +40,10 @@ def simulate(inclination: float, pointing: str = "down") -> magcal.Simulation:
     )
 
 
-# Measured (seed 11, 360 samples per turn): accel below 1.5e-3, mle below
-# 2e-3, full below 4e-3, paper below 1.2e-2.
-TOL = {"accel": 5e-3, "mle": 6e-3, "full": 1.2e-2, "paper": 3.6e-2}
+# Measured through the CLI on the same simulations (seed 11, 360 samples
+# per turn): worst accel 3.3e-4, mle 2.4e-4, full 1.2e-3, paper 1.7e-3;
+# about three times that.
+TOL = {"accel": 1e-3, "mle": 1e-3, "full": 4e-3, "paper": 5e-3}
 
 
 @pytest.mark.parametrize("hemisphere,inclination", [("north", 71.0), ("south", -71.0)])

@@ -146,13 +146,13 @@ fn words(p: &Matrix3<f64>) -> String {
 }
 
 // Measured on these simulations (seed 11, 360 samples per turn): the
-// misfit of accel stays below 1.5e-3, of mle below 2e-3, of full below
-// 4e-3, of paper below 1.2e-2 (its steps are approximate, algorithm.md).
+// worst misfit of accel 3.3e-4, of mle 2.4e-4, of full 1.2e-3, of paper
+// 1.7e-3; the tolerances are about three times that.
 const TOL: [(&str, f64); 4] = [
-    ("accel", 5e-3),
-    ("mle", 6e-3),
-    ("full", 1.2e-2),
-    ("paper", 3.6e-2),
+    ("accel", 1e-3),
+    ("mle", 1e-3),
+    ("full", 4e-3),
+    ("paper", 5e-3),
 ];
 
 fn tol(method: &str) -> f64 {
