@@ -119,6 +119,15 @@ fn check(data: &Data, opts: &Options) -> Result<(), TestCaseError> {
             prop_assert_eq!(essence(cal), essence(direct));
         }
         Err(e) => {
+            // Unsettled signs stop auto (every method would be as wrong):
+            // the candidate that found them refuses by name the same way.
+            if matches!(e, magcal_core::Error::Conventions(_)) {
+                let same = candidates.iter().any(|m| {
+                    calibrate(*m, &input, opts).err().map(|x| x.to_string()) == Some(e.to_string())
+                });
+                prop_assert!(same, "auto refused on signs no candidate refuses on: {}", e);
+                return Ok(());
+            }
             // auto refuses only when every candidate refuses by name.
             for m in candidates {
                 prop_assert!(

@@ -204,10 +204,12 @@ fn a_few_percent_of_spikes_do_not_move_the_result() {
         // result, or (where they break the method's assumptions) a typed
         // refusal — never the same answer, which would mean the comparison
         // shows nothing.
-        // Measured (seed 21, 3 % spikes, seed 5): mle and paper refuse
-        // (axes inconsistent by 15°, a 75° gap in the z turn); accel is off
-        // by 102°, sym's offset moves 1.2e-2 G.
-        let refused = matches!(m, Method::Mle | Method::Paper);
+        // Measured (seed 21, 3 % spikes, seed 5): mle refuses (axes
+        // inconsistent by 15°); paper is far off (its z turn, off-centre in
+        // the spoiled ellipsoid, is complete in its own plane and no longer
+        // refused as a 75° gap); accel is off by 102°, sym's offset moves
+        // 1.2e-2 G.
+        let refused = matches!(m, Method::Mle);
         match calibrate(m, &full_input(&dirty), &plain) {
             Ok(c) => {
                 assert!(

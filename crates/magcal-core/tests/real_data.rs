@@ -47,12 +47,21 @@ fn accelerometer_and_magnetometer_by_hand() {
     );
     let mag: Vec<[f64; 3]> = rows.iter().map(|r| [r[0], r[1], r[2]]).collect();
     let acc: Vec<[f64; 3]> = rows.iter().map(|r| [r[3], r[4], r[5]]).collect();
-    let cal = calibrate(
+    // The field points up against this accelerometer (|I| = 18 deg): a
+    // proper magnetometer in the south or a mirrored one in the north —
+    // the data cannot tell, the recording does not say, and magcal refuses
+    // until told. The checks below hold for either reading; take the
+    // proper one.
+    let e = calibrate(
         Method::Auto,
         &Input::new(&mag).with_accel(&acc),
         &Options::default(),
     )
-    .unwrap();
+    .unwrap_err();
+    assert!(matches!(e, magcal_core::Error::Conventions(_)), "{e}");
+    let mut opts = Options::default();
+    opts.conventions.hemisphere = Some(magcal_core::conventions::Hemisphere::South);
+    let cal = calibrate(Method::Auto, &Input::new(&mag).with_accel(&acc), &opts).unwrap();
     assert_eq!(cal.method, Method::Accel);
     let q = cal.quality.as_ref().unwrap();
     let raw_norm: Vec<f64> = mag.iter().map(|x| Vector3::from(*x).norm()).collect();
