@@ -77,6 +77,10 @@ pub struct ConventionArgs {
     pub date: Option<String>,
 }
 
+/// The model's field (or why there is none), where the location came
+/// from, where the date came from.
+pub type Model = (std::result::Result<ExpectedField, String>, String, String);
+
 /// What the input tells about place, time and unit.
 #[derive(Debug, Clone, Default)]
 pub struct Recording {
@@ -120,7 +124,7 @@ pub struct Prepared {
     pub conventions: ConventionOptions,
     /// The model (or why there is none), where the location came from,
     /// where the date came from; `None` without a location.
-    pub model: Option<(std::result::Result<ExpectedField, String>, String, String)>,
+    pub model: Option<Model>,
     /// The magnetometer's unit.
     pub unit: Option<String>,
 }
@@ -150,7 +154,7 @@ pub fn model_for(
     location: Option<&str>,
     date: Option<&str>,
     rec: &Recording,
-) -> Result<Option<(std::result::Result<ExpectedField, String>, String, String)>> {
+) -> Result<Option<Model>> {
     let (loc, loc_from) = match location {
         Some(s) => (GeoLocation::parse(s)?, "stated"),
         None => match rec.gps {
