@@ -239,6 +239,10 @@ pub struct CalibrateArgs {
     /// terminal) for batches.
     #[arg(long, value_name = "summary.csv")]
     pub summary: Option<PathBuf>,
+    /// Handedness, hemisphere, the accelerometer's sign, the location and
+    /// date for the Earth field model.
+    #[command(flatten)]
+    pub conventions: crate::conventions_cli::ConventionArgs,
 }
 
 /// Which sensor `magcal calibrate` calibrates.

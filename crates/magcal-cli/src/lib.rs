@@ -29,6 +29,8 @@
 //! - [`entry`] — `main`: parse, dispatch, the exit code (shared by the
 //!   binary and the Python package's `magcal` command).
 //! - [`commands`], `device_commands` — what each subcommand does, and the
+//! - [`conventions_cli`] — the sign conventions and the Earth field model.
+//! - [`commands`], [`device_commands`] — what each subcommand does, and the
 //!   exit codes.
 //!
 //! The user-facing references are `docs/cli.md`, `docs/device.md` and
@@ -39,6 +41,7 @@ pub mod batch;
 pub mod capture;
 pub mod cli;
 pub mod commands;
+pub mod conventions_cli;
 pub mod device;
 #[cfg(feature = "device")]
 pub mod device_commands;

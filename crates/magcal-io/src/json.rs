@@ -90,6 +90,16 @@ pub struct CalibrationDoc {
     /// calibration is then of the raw sensor); absent for other inputs.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub capture_correction: Option<crate::log_input::CaptureCorrectionDoc>,
+    /// How the magnetometer's handedness, the hemisphere and the
+    /// accelerometer's sign were settled (stated, derived, assumed), with
+    /// the nearest signed axis permutation of a mirrored magnetometer;
+    /// absent for the methods that do not see heading.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub conventions: Option<magcal_core::conventions::ConventionsReport>,
+    /// The World Magnetic Model's field at the location (`--location`, a
+    /// flight log's GPS) and how the data compare; absent without one.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub earth_field: Option<magcal_core::earth_model::EarthFieldReport>,
 }
 
 /// A log condensed into block means (`magcal_core::reduce`).
@@ -339,6 +349,8 @@ impl CalibrationDoc {
             provenance: None,
             sensor: None,
             capture_correction: None,
+            conventions: cal.conventions.clone(),
+            earth_field: cal.earth_field.clone(),
         }
     }
 
@@ -359,6 +371,8 @@ impl CalibrationDoc {
         cal.quality = self.quality.clone();
         cal.uncertainty = self.uncertainty.clone();
         cal.auto = self.auto.clone();
+        cal.conventions = self.conventions.clone();
+        cal.earth_field = self.earth_field.clone();
         Ok(cal)
     }
 

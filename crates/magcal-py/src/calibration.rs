@@ -131,6 +131,21 @@ pub fn normalization_or(
 ///         turn label (``magcal_core::condense``; docs/performance.md). The
 ///         result then says so: a warning, and the document's
 ///         ``reduction`` (``to_json()``). 0: never condense.
+///     hemisphere: 'north' or 'south' (the sign of the vertical field).
+///     mag_handedness: 'proper' or 'mirrored' (swapped or negated axes).
+///     accel_convention: 'specific_force' (default: +1 g up at rest) or
+///         'gravity'. Two of these three settle the third (docs/cli.md,
+///         "Conventions and checks"); with none stated a proper
+///         magnetometer is assumed only in the northern hemisphere.
+///     held_up: the body axes ('x', 'y', 'z') that pointed up during their
+///         turn (turn-only methods; default: measured or assumed down).
+///     location: ``(lat, lon[, alt_m])`` or ``"LAT,LON[,ALT_M]"``: the World
+///         Magnetic Model settles the hemisphere, checks the inclination
+///         (and the field strength with ``mag_unit``) and gives the
+///         declination (``Calibration.earth_field``).
+///     date: ``"YYYY-MM-DD"`` for the model (default: today).
+///     mag_unit: the magnetometer's unit ('gauss', 'milligauss', 'uT',
+///         'nT') for the field-strength check.
 ///
 /// Returns:
 ///     Calibration: ``x_c = matrix @ (x - offset)``; its document
@@ -146,7 +161,7 @@ pub fn normalization_or(
 ///
 /// The GIL is released while the core works.
 #[pyfunction]
-#[pyo3(signature = (mag, *, accel=None, gyro=None, turns=None, time=None, method="auto", robust=None, normalization=None, bootstrap_runs=None, functional=None, condense=None))]
+#[pyo3(signature = (mag, *, accel=None, gyro=None, turns=None, time=None, method="auto", robust=None, normalization=None, bootstrap_runs=None, functional=None, hemisphere=None, mag_handedness=None, accel_convention=None, held_up=None, location=None, date=None, mag_unit=None, condense=None))]
 #[allow(clippy::too_many_arguments)]
 pub fn calibrate(
     py: Python<'_>,
@@ -160,10 +175,26 @@ pub fn calibrate(
     normalization: Option<&Bound<'_, PyAny>>,
     bootstrap_runs: Option<usize>,
     functional: Option<&str>,
+    hemisphere: Option<&str>,
+    mag_handedness: Option<&str>,
+    accel_convention: Option<&str>,
+    held_up: Option<Vec<String>>,
+    location: Option<&Bound<'_, PyAny>>,
+    date: Option<&str>,
+    mag_unit: Option<&str>,
     condense: Option<usize>,
 ) -> PyResult<PyCalibration> {
     let method = Method::parse(method).map_err(CoreError)?;
-    let opts = options(robust, normalization, bootstrap_runs, functional)?;
+    let mut opts = options(robust, normalization, bootstrap_runs, functional)?;
+    let model = crate::conventions_py::prepare(
+        &mut opts.conventions,
+        hemisphere,
+        mag_handedness,
+        accel_convention,
+        held_up,
+        location,
+        date,
+    )?;
     let mag = f64_array(mag, "mag", Shape::Rows3)?;
     let accel = opt_rows(accel, "accel")?;
     let gyro = opt_rows(gyro, "gyro")?;
@@ -191,6 +222,12 @@ pub fn calibrate(
         }
         Ok((cal, condensed, hash))
     })?;
+    let mut cal = cal;
+    if let Some(m) = model {
+        let (rep, warnings) = magcal_core::earth_model::compare(&cal, m.0, &m.1, &m.2, mag_unit);
+        cal.warnings.extend(warnings);
+        cal.earth_field = Some(rep);
+    }
     let mut out = PyCalibration::new(cal);
     let mut o = magcal_io::provenance::core_options(method, &opts);
     o.insert("condense".into(), serde_json::json!(copts.max_samples));
@@ -818,6 +855,28 @@ impl PyCalibration {
     #[getter]
     fn uncertainty(&self) -> Option<PyUncertainty> {
         self.cal.uncertainty.clone().map(|u| PyUncertainty { u })
+    }
+
+    /// How the handedness, hemisphere and accelerometer sign were settled
+    /// (the JSON's ``conventions`` dict), or None.
+    #[getter]
+    fn conventions<'py>(&self, py: Python<'py>) -> PyResult<Option<Bound<'py, PyAny>>> {
+        self.cal
+            .conventions
+            .as_ref()
+            .map(|c| crate::convert::serde_to_py(py, c))
+            .transpose()
+    }
+
+    /// The World Magnetic Model's field at the location and how the data
+    /// compare (the JSON's ``earth_field`` dict), or None.
+    #[getter]
+    fn earth_field<'py>(&self, py: Python<'py>) -> PyResult<Option<Bound<'py, PyAny>>> {
+        self.cal
+            .earth_field
+            .as_ref()
+            .map(|c| crate::convert::serde_to_py(py, c))
+            .transpose()
     }
 
     /// Corrects raw samples: ``matrix @ (x - offset)`` for one sample of

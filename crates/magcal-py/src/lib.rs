@@ -27,6 +27,7 @@
 pub mod blocks;
 pub mod calibration;
 pub mod cli_entry;
+pub mod conventions_py;
 pub mod convert;
 pub mod errors;
 mod fmt;
