@@ -230,6 +230,14 @@ pub struct CalibrateArgs {
     /// alignment, the turn labels).
     #[arg(long, value_name = "accel.json")]
     pub accel_cal: Option<PathBuf>,
+
+    /// The tilt, degrees, allowed for each turn's axis from the vertical
+    /// in the predicted heading error of the turn-only methods (paper,
+    /// full, mle) when no accelerometer measures it: 1 (hand-held turns
+    /// on a table) unless given; a turntable user passes e.g. 0.05
+    /// (docs/methods.md, "Predicted heading error").
+    #[arg(long, value_name = "DEG", default_value_t = magcal_core::methods::heading_error::DEFAULT_TURN_TILT_DEG)]
+    pub turn_tilt: f64,
 }
 
 /// Which sensor `magcal calibrate` calibrates.

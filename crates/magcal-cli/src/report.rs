@@ -197,6 +197,10 @@ pub fn render(cal: &Calibration, ctx: &Context) -> String {
         out.push('\n');
         write_uncertainty(&mut out, u);
     }
+    if let Some(h) = &cal.heading_error {
+        out.push('\n');
+        write_heading_error(&mut out, h);
+    }
 
     if !cal.warnings.is_empty() {
         out.push('\n');
@@ -311,6 +315,56 @@ fn write_uncertainty(out: &mut String, u: &magcal_core::quality::Uncertainty) {
     let _ = writeln!(out, "  {:<24}{}", "offset std", bracketed(&u.offset_std));
     if let Some(i) = u.inclination_std_deg {
         let _ = writeln!(out, "  {:<24}{i:.4} deg", "inclination std");
+    }
+}
+
+/// The predicted heading error with every part (noise, widening, tilt).
+fn write_heading_error(
+    out: &mut String,
+    h: &magcal_core::methods::heading_error::HeadingErrorReport,
+) {
+    let _ = writeln!(out, "predicted heading error (noise, residual, turn tilt):");
+    match (h.level_turn_deg, h.all_attitudes_deg) {
+        (Some(l), Some(a)) => {
+            let _ = writeln!(out, "  {:<24}{l:.4} deg rms (1 sigma)", "level full turn");
+            let _ = writeln!(
+                out,
+                "  {:<24}{a:.4} deg rms (1 sigma, 3-D angle)",
+                "all attitudes"
+            );
+        }
+        _ => {
+            let _ = writeln!(
+                out,
+                "  {:<24}none (heading not observable)",
+                "level full turn"
+            );
+        }
+    }
+    if let Some(n) = h.noise {
+        let _ = writeln!(
+            out,
+            "  {:<24}{:.4} / {:.4} deg (level / all), widened x{:.2}",
+            "noise part", n.level_turn_deg, n.all_attitudes_deg, h.widening
+        );
+    }
+    if let Some(t) = h.tilt
+        && !h.turn_tilts.is_empty()
+    {
+        let tilts: Vec<String> = h
+            .turn_tilts
+            .iter()
+            .map(|t| format!("{} {:.2} deg", t.axis, t.tilt_deg))
+            .collect();
+        let _ = writeln!(
+            out,
+            "  {:<24}{:.4} / {:.4} deg (level / all) for {} ({})",
+            "turn tilt part",
+            t.level_turn_deg,
+            t.all_attitudes_deg,
+            tilts.join(", "),
+            h.turn_tilts[0].source
+        );
     }
 }
 

@@ -211,6 +211,9 @@ pub struct Calibration {
     pub uncertainty: Option<crate::quality::Uncertainty>,
     /// How `auto` chose the method (`None` for a method asked by name).
     pub auto: Option<AutoReport>,
+    /// The predicted heading error with its breakdown (noise, turn tilt,
+    /// residual widening; two measures), when the method computed it.
+    pub heading_error: Option<crate::methods::heading_error::HeadingErrorReport>,
 }
 
 impl Calibration {
@@ -226,6 +229,7 @@ impl Calibration {
             quality: None,
             uncertainty: None,
             auto: None,
+            heading_error: None,
         }
     }
 

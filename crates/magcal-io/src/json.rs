@@ -76,6 +76,12 @@ pub struct CalibrationDoc {
     /// correction was undone; absent for other inputs.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub flight_log: Option<crate::flight::FlightLogDoc>,
+    /// The predicted heading error with its breakdown: noise part, turn
+    /// tilt part, residual widening, the level-turn and all-attitude
+    /// measures and the assumptions used (docs/methods.md, "Predicted
+    /// heading error"); absent when not computed.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub heading_error: Option<magcal_core::methods::heading_error::HeadingErrorReport>,
 }
 
 /// A log condensed into block means (`magcal_core::reduce`).
@@ -322,6 +328,7 @@ impl CalibrationDoc {
             source: None,
             reduction: None,
             flight_log: None,
+            heading_error: cal.heading_error.clone(),
         }
     }
 
@@ -342,6 +349,7 @@ impl CalibrationDoc {
         cal.quality = self.quality.clone();
         cal.uncertainty = self.uncertainty.clone();
         cal.auto = self.auto.clone();
+        cal.heading_error = self.heading_error.clone();
         Ok(cal)
     }
 

@@ -124,6 +124,10 @@ pub fn normalization_or(
 ///         0 for none).
 ///     functional: 'range' (the paper's eq. 11, default) or 'variance' —
 ///         the functional J of the paper's steps 2 and 3.
+///     turn_tilt: the tilt, degrees, allowed for each turn's axis from the
+///         vertical in the predicted heading error of the turn-only methods
+///         when no accelerometer measures it (default 1: hand-held turns;
+///         a turntable: e.g. 0.05). See ``Calibration.heading_error``.
 ///
 /// Returns:
 ///     Calibration: ``x_c = matrix @ (x - offset)``.
@@ -138,7 +142,7 @@ pub fn normalization_or(
 ///
 /// The GIL is released while the core works.
 #[pyfunction]
-#[pyo3(signature = (mag, *, accel=None, gyro=None, turns=None, time=None, method="auto", robust=None, normalization=None, bootstrap_runs=None, functional=None))]
+#[pyo3(signature = (mag, *, accel=None, gyro=None, turns=None, time=None, method="auto", robust=None, normalization=None, bootstrap_runs=None, functional=None, turn_tilt=None))]
 #[allow(clippy::too_many_arguments)]
 pub fn calibrate(
     py: Python<'_>,
@@ -152,9 +156,13 @@ pub fn calibrate(
     normalization: Option<&Bound<'_, PyAny>>,
     bootstrap_runs: Option<usize>,
     functional: Option<&str>,
+    turn_tilt: Option<f64>,
 ) -> PyResult<PyCalibration> {
     let method = Method::parse(method).map_err(CoreError)?;
-    let opts = options(robust, normalization, bootstrap_runs, functional)?;
+    let mut opts = options(robust, normalization, bootstrap_runs, functional)?;
+    if let Some(t) = turn_tilt {
+        opts.prediction.turn_tilt_deg = t;
+    }
     let mag = f64_array(mag, "mag", Shape::Rows3)?;
     let accel = opt_rows(accel, "accel")?;
     let gyro = opt_rows(gyro, "gyro")?;
@@ -206,8 +214,8 @@ fn options(
 ///
 /// Args:
 ///     paths: the files (str or os.PathLike), any number.
-///     method, robust, normalization, bootstrap_runs, functional: as for
-///         :func:`calibrate`.
+///     method, robust, normalization, bootstrap_runs, functional,
+///         turn_tilt: as for :func:`calibrate`.
 ///     errors: 'raise' (default): raise the first file's error (in the order
 ///         given) after all have run; 'return': put the exception in that
 ///         file's place in the list instead.
@@ -220,7 +228,7 @@ fn options(
 ///     OSError, LogFormatError, MagcalError: as :func:`read_log` and
 ///         :func:`calibrate`, for the first file that failed.
 #[pyfunction]
-#[pyo3(signature = (paths, *, method="auto", robust=None, normalization=None, bootstrap_runs=None, functional=None, errors="raise"))]
+#[pyo3(signature = (paths, *, method="auto", robust=None, normalization=None, bootstrap_runs=None, functional=None, errors="raise", turn_tilt=None))]
 #[allow(clippy::too_many_arguments)]
 pub fn calibrate_files(
     py: Python<'_>,
@@ -231,6 +239,7 @@ pub fn calibrate_files(
     bootstrap_runs: Option<usize>,
     functional: Option<&str>,
     errors: &str,
+    turn_tilt: Option<f64>,
 ) -> PyResult<Vec<Py<PyAny>>> {
     let raise = match errors {
         "raise" => true,
@@ -242,7 +251,10 @@ pub fn calibrate_files(
         }
     };
     let method = Method::parse(method).map_err(CoreError)?;
-    let opts = options(robust, normalization, bootstrap_runs, functional)?;
+    let mut opts = options(robust, normalization, bootstrap_runs, functional)?;
+    if let Some(t) = turn_tilt {
+        opts.prediction.turn_tilt_deg = t;
+    }
     let results: Vec<Result<Calibration, FileFailure>> =
         crate::errors::detach_cancellable(py, |cancel| {
             use rayon::prelude::*;
@@ -661,6 +673,20 @@ impl PyCalibration {
     #[getter]
     fn uncertainty(&self) -> Option<PyUncertainty> {
         self.cal.uncertainty.clone().map(|u| PyUncertainty { u })
+    }
+
+    /// The predicted heading error with its breakdown, as a dict (the
+    /// JSON's ``heading_error``: ``level_turn_deg``, ``all_attitudes_deg``
+    /// — None when heading is not observable —, ``noise``, ``tilt``,
+    /// ``widening``, ``turn_tilts``, ``assumptions`` …), or None when not
+    /// computed.
+    #[getter]
+    fn heading_error<'py>(&self, py: Python<'py>) -> PyResult<Option<Bound<'py, PyAny>>> {
+        self.doc
+            .heading_error
+            .as_ref()
+            .map(|h| serde_to_py(py, h))
+            .transpose()
     }
 
     /// Corrects raw samples: ``matrix @ (x - offset)`` for one sample of

@@ -176,7 +176,7 @@ pub fn quality(q: &QualityInput<'_>) -> Quality {
 /// corrected sample is projected onto the unit sphere and, inside a
 /// labelled turn, onto that turn's circle (vertical component fixed at
 /// the turn's median).
-fn model_points(
+pub(crate) fn model_points(
     mag: &[[f64; 3]],
     labels: Option<&[Option<Axis>]>,
     offset: &Vector3<f64>,
@@ -232,7 +232,12 @@ pub fn bootstrap(
     refit: &Refit<'_>,
 ) -> Option<Uncertainty> {
     let c = t_unit.try_inverse()?;
-    let sigma = noise_sigma(mag, offset, t_unit);
+    // The noise of the general model (the unconstrained ellipsoid), not of
+    // the method's: a method whose constraint misfits the data (tilted
+    // turns for `paper`) would otherwise simulate its misfit as noise and
+    // over-predict many times over (issue 11).
+    let sigma = super::heading_error::ellipsoid_sigma(mag)
+        .unwrap_or_else(|| noise_sigma(mag, offset, t_unit));
     let model = model_points(mag, labels, offset, t_unit);
     let clean: Vec<Vector3<f64>> = model.iter().map(|b| c * b + offset).collect();
     let mut rng = ChaCha8Rng::seed_from_u64(0x6d61_6763_616c);

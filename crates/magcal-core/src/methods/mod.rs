@@ -20,6 +20,7 @@ pub mod baseline;
 pub mod detect;
 pub mod full;
 pub mod functional;
+pub mod heading_error;
 pub mod mle;
 pub mod paper;
 pub mod robust;
@@ -99,6 +100,8 @@ pub struct Options {
     /// Bootstrap runs for the uncertainty of methods without their own
     /// covariance (0: no uncertainty for them).
     pub bootstrap_runs: usize,
+    /// The predicted heading error's assumptions ([`heading_error`]).
+    pub prediction: heading_error::PredictionOptions,
 }
 
 /// Largest [`Options::bootstrap_runs`] accepted (each run is a full
@@ -137,7 +140,8 @@ impl Options {
             )));
         }
         self.paper.newton.validate(3)?;
-        self.paper.newton.validate(6)
+        self.paper.newton.validate(6)?;
+        self.prediction.validate()
     }
 }
 
@@ -150,6 +154,7 @@ impl Default for Options {
             normalization: paper::Normalization::PreserveVolume,
             robust: true,
             bootstrap_runs: 16,
+            prediction: heading_error::PredictionOptions::default(),
         }
     }
 }

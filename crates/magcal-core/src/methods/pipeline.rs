@@ -8,7 +8,7 @@ use crate::calibration::{Calibration, Method};
 use crate::error::{Error, Result};
 use crate::fit::models::{EllipsoidModel, fit_model};
 use crate::geometry::Axis;
-use crate::methods::{Input, Options, assess, detect, paper, robust, run};
+use crate::methods::{Input, Options, assess, detect, heading_error, paper, robust, run};
 
 /// Refuses components that stick at their extreme value (saturation or
 /// clipping): more than 2 % of the samples, and at least 10, exactly at
@@ -324,10 +324,46 @@ pub(crate) fn calibrate_one(
         None => None,
     };
 
+    let (heading_error, he_warnings) = {
+        let ro = Options {
+            robust: false,
+            ..opts.clone()
+        };
+        let l = kept_labels.clone();
+        let m = out.method;
+        let refit = move |xs: &[[f64; 3]]| -> Result<(Vector3<f64>, Matrix3<f64>)> {
+            let inp = Input {
+                turns: l.as_deref(),
+                ..Input::new(xs)
+            };
+            run(m, &inp, l.as_deref(), &ro).map(|o| (o.offset, o.t_unit))
+        };
+        heading_error::predict(
+            &heading_error::PredictionInput {
+                method: m,
+                all_mag: mag,
+                mag: &kept_mag,
+                labels: kept_labels.as_deref(),
+                accel: kept_accel.as_deref(),
+                offset: out.offset,
+                t_unit: out.t_unit,
+                scale,
+                inclination: out
+                    .inclination
+                    .or(quality.inclination_deg.map(f64::to_radians)),
+                uncertainty: uncertainty.as_ref(),
+            },
+            &opts.prediction,
+            &refit,
+        )
+    };
+
     let mut cal = Calibration::new(out.method, out.offset, matrix);
     cal.n_samples = mag.len();
     cal.steps = out.steps;
     cal.warnings = out.warnings;
+    cal.warnings.extend(he_warnings);
+    cal.heading_error = Some(heading_error);
     if rejected > 0 {
         cal.warnings.push(format!(
             "{rejected} sample(s) rejected as outliers (beyond {} robust standard deviations)",
