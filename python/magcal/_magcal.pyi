@@ -213,6 +213,8 @@ class Calibration:
     def conventions(self) -> Optional[dict[str, Any]]: ...
     @property
     def earth_field(self) -> Optional[dict[str, Any]]: ...
+    @property
+    def heading_error(self) -> Optional[dict[str, Any]]: ...
     def apply(self, x: _ArrayLike) -> _F64Array: ...
     def export(
         self,
@@ -255,6 +257,7 @@ def calibrate(
     location: Union[str, Sequence[float], None] = None,
     date: Optional[str] = None,
     mag_unit: Optional[str] = None,
+    turn_tilt: Optional[float] = None,
 ) -> Calibration: ...
 def _cli_main(argv: Sequence[Union[str, os.PathLike[str]]]) -> int: ...
 def calibrate_files(
@@ -267,6 +270,7 @@ def calibrate_files(
     functional: Optional[str] = None,
     errors: str = "raise",
     progress: Optional[Any] = None,
+    turn_tilt: Optional[float] = None,
 ) -> list[Union[Calibration, BaseException]]: ...
 
 # ---------------------------------------------------------------------------

@@ -367,6 +367,7 @@ fn calibrate_file(path: &Path, args: &CalibrateArgs, truth: Option<&Truth>) -> R
         ..Options::default()
     };
     opts.paper.form = args.functional.form();
+    opts.prediction.turn_tilt_deg = args.turn_tilt;
     let mut cal = core_calibrate(args.method.method(), &samples.input(), &opts)
         .with_context(|| format!("cannot calibrate {}", path.display()))?;
     crate::conventions_cli::finish(&mut cal, &prepared);

@@ -217,6 +217,9 @@ pub struct Calibration {
     /// The Earth field model at the location, and how the data compare
     /// ([`crate::earth_model`]; `None` without a location).
     pub earth_field: Option<crate::earth_model::EarthFieldReport>,
+    /// The predicted heading error with its breakdown (noise, turn tilt,
+    /// residual widening; two measures), when the method computed it.
+    pub heading_error: Option<crate::methods::heading_error::HeadingErrorReport>,
 }
 
 impl Calibration {
@@ -234,6 +237,7 @@ impl Calibration {
             auto: None,
             conventions: None,
             earth_field: None,
+            heading_error: None,
         }
     }
 

@@ -100,6 +100,12 @@ pub struct CalibrationDoc {
     /// flight log's GPS) and how the data compare; absent without one.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub earth_field: Option<magcal_core::earth_model::EarthFieldReport>,
+    /// The predicted heading error with its breakdown: noise part, turn
+    /// tilt part, residual widening, the level-turn and all-attitude
+    /// measures and the assumptions used (docs/methods.md, "Predicted
+    /// heading error"); absent when not computed.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub heading_error: Option<magcal_core::methods::heading_error::HeadingErrorReport>,
 }
 
 /// A log condensed into block means (`magcal_core::reduce`).
@@ -351,6 +357,7 @@ impl CalibrationDoc {
             capture_correction: None,
             conventions: cal.conventions.clone(),
             earth_field: cal.earth_field.clone(),
+            heading_error: cal.heading_error.clone(),
         }
     }
 
@@ -373,6 +380,7 @@ impl CalibrationDoc {
         cal.auto = self.auto.clone();
         cal.conventions = self.conventions.clone();
         cal.earth_field = self.earth_field.clone();
+        cal.heading_error = self.heading_error.clone();
         Ok(cal)
     }
 

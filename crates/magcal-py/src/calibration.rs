@@ -146,6 +146,10 @@ pub fn normalization_or(
 ///     date: ``"YYYY-MM-DD"`` for the model (default: today).
 ///     mag_unit: the magnetometer's unit ('gauss', 'milligauss', 'uT',
 ///         'nT') for the field-strength check.
+///     turn_tilt: the tilt, degrees, allowed for each turn's axis from the
+///         vertical in the predicted heading error of the turn-only methods
+///         when no accelerometer measures it (default 1: hand-held turns;
+///         a turntable: e.g. 0.05). See ``Calibration.heading_error``.
 ///
 /// Returns:
 ///     Calibration: ``x_c = matrix @ (x - offset)``; its document
@@ -161,7 +165,7 @@ pub fn normalization_or(
 ///
 /// The GIL is released while the core works.
 #[pyfunction]
-#[pyo3(signature = (mag, *, accel=None, gyro=None, turns=None, time=None, method="auto", robust=None, normalization=None, bootstrap_runs=None, functional=None, hemisphere=None, mag_handedness=None, accel_convention=None, held_up=None, location=None, date=None, mag_unit=None, condense=None))]
+#[pyo3(signature = (mag, *, accel=None, gyro=None, turns=None, time=None, method="auto", robust=None, normalization=None, bootstrap_runs=None, functional=None, hemisphere=None, mag_handedness=None, accel_convention=None, held_up=None, location=None, date=None, mag_unit=None, condense=None, turn_tilt=None))]
 #[allow(clippy::too_many_arguments)]
 pub fn calibrate(
     py: Python<'_>,
@@ -183,6 +187,7 @@ pub fn calibrate(
     date: Option<&str>,
     mag_unit: Option<&str>,
     condense: Option<usize>,
+    turn_tilt: Option<f64>,
 ) -> PyResult<PyCalibration> {
     let method = Method::parse(method).map_err(CoreError)?;
     let mut opts = options(robust, normalization, bootstrap_runs, functional)?;
@@ -195,6 +200,9 @@ pub fn calibrate(
         location,
         date,
     )?;
+    if let Some(t) = turn_tilt {
+        opts.prediction.turn_tilt_deg = t;
+    }
     let mag = f64_array(mag, "mag", Shape::Rows3)?;
     let accel = opt_rows(accel, "accel")?;
     let gyro = opt_rows(gyro, "gyro")?;
@@ -279,7 +287,8 @@ fn options(
 ///         (anything with ``read()`` returning bytes — e.g. what
 ///         ``fsspec.open(url).open()`` returns; read whole, with the GIL,
 ///         before the calibrations start). Any number.
-///     method, robust, normalization, bootstrap_runs, functional: as for
+///     method, robust, normalization, bootstrap_runs, functional,
+///         turn_tilt: as for
 ///         :func:`calibrate`.
 ///     errors: 'raise' (default): raise the first file's error (in the order
 ///         given) after all have run; 'return': put the exception in that
@@ -298,7 +307,7 @@ fn options(
 ///     OSError, LogFormatError, MagcalError: as :func:`read_log` and
 ///         :func:`calibrate`, for the first file that failed.
 #[pyfunction]
-#[pyo3(signature = (paths, *, method="auto", robust=None, normalization=None, bootstrap_runs=None, functional=None, errors="raise", progress=None))]
+#[pyo3(signature = (paths, *, method="auto", robust=None, normalization=None, bootstrap_runs=None, functional=None, errors="raise", progress=None, turn_tilt=None))]
 #[allow(clippy::too_many_arguments)]
 pub fn calibrate_files(
     py: Python<'_>,
@@ -310,6 +319,7 @@ pub fn calibrate_files(
     functional: Option<&str>,
     errors: &str,
     progress: Option<Bound<'_, PyAny>>,
+    turn_tilt: Option<f64>,
 ) -> PyResult<Vec<Py<PyAny>>> {
     let raise = match errors {
         "raise" => true,
@@ -321,7 +331,10 @@ pub fn calibrate_files(
         }
     };
     let method = Method::parse(method).map_err(CoreError)?;
-    let opts = options(robust, normalization, bootstrap_runs, functional)?;
+    let mut opts = options(robust, normalization, bootstrap_runs, functional)?;
+    if let Some(t) = turn_tilt {
+        opts.prediction.turn_tilt_deg = t;
+    }
     let sources = paths
         .iter()
         .enumerate()
@@ -876,6 +889,20 @@ impl PyCalibration {
             .earth_field
             .as_ref()
             .map(|c| crate::convert::serde_to_py(py, c))
+            .transpose()
+    }
+
+    /// The predicted heading error with its breakdown, as a dict (the
+    /// JSON's ``heading_error``: ``level_turn_deg``, ``all_attitudes_deg``
+    /// — None when heading is not observable —, ``noise``, ``tilt``,
+    /// ``widening``, ``turn_tilts``, ``assumptions`` …), or None when not
+    /// computed.
+    #[getter]
+    fn heading_error<'py>(&self, py: Python<'py>) -> PyResult<Option<Bound<'py, PyAny>>> {
+        self.doc
+            .heading_error
+            .as_ref()
+            .map(|h| serde_to_py(py, h))
             .transpose()
     }
 

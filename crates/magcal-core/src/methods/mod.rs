@@ -20,6 +20,7 @@ pub mod baseline;
 pub mod detect;
 pub mod full;
 pub mod functional;
+pub mod heading_error;
 pub mod mle;
 pub mod paper;
 pub mod robust;
@@ -102,6 +103,8 @@ pub struct Options {
     /// What the user states about handedness, hemisphere and the
     /// accelerometer's sign ([`crate::conventions`]).
     pub conventions: crate::conventions::ConventionOptions,
+    /// The predicted heading error's assumptions ([`heading_error`]).
+    pub prediction: heading_error::PredictionOptions,
 }
 
 /// Largest [`Options::bootstrap_runs`] accepted (each run is a full
@@ -140,7 +143,8 @@ impl Options {
             )));
         }
         self.paper.newton.validate(3)?;
-        self.paper.newton.validate(6)
+        self.paper.newton.validate(6)?;
+        self.prediction.validate()
     }
 }
 
@@ -154,6 +158,7 @@ impl Default for Options {
             robust: true,
             bootstrap_runs: 16,
             conventions: crate::conventions::ConventionOptions::default(),
+            prediction: heading_error::PredictionOptions::default(),
         }
     }
 }
