@@ -211,6 +211,11 @@ pub struct Calibration {
     pub uncertainty: Option<crate::quality::Uncertainty>,
     /// How `auto` chose the method (`None` for a method asked by name).
     pub auto: Option<AutoReport>,
+    /// The per-turn hand wobble of `mle` (`None` for other methods).
+    pub wobble: Option<crate::methods::mle::Wobble>,
+    /// The prior of a MAP refinement and its pull per parameter group
+    /// (`None` without a prior).
+    pub prior: Option<crate::methods::prior::PriorReport>,
 }
 
 impl Calibration {
@@ -226,6 +231,8 @@ impl Calibration {
             quality: None,
             uncertainty: None,
             auto: None,
+            wobble: None,
+            prior: None,
         }
     }
 

@@ -38,6 +38,10 @@ use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal, UnitSphere};
 
+#[path = "simulate_wobble.rs"]
+mod wobble;
+pub use wobble::WobbleSpec;
+
 use crate::error::{Error, Result};
 use crate::geometry::{
     Axis, heading, non_orthogonality, rot_x, rot_y, rot_z, rotation_from_angles, wrap_angle,
@@ -287,6 +291,11 @@ pub struct SimConfig {
     pub rate_hz: f64,
     /// Seed of the random streams.
     pub seed: u64,
+    /// Hand wobble during the turns ([`WobbleSpec`]); `None` (the default
+    /// of every preset) for none, which leaves every other random draw as
+    /// it was.
+    #[cfg_attr(feature = "serde", serde(default))]
+    pub wobble: Option<WobbleSpec>,
 }
 
 impl SimConfig {
@@ -330,6 +339,7 @@ impl SimConfig {
             gyro_noise: 1e-3,
             rate_hz: 100.0,
             seed,
+            wobble: None,
         }
     }
 
@@ -454,6 +464,9 @@ impl SimConfig {
                 ));
             }
         }
+        if let Some(w) = &self.wobble {
+            w.validate()?;
+        }
         if self.total_samples() == 0 {
             return bad(
                 "the configuration has no turns and no tumbling: nothing to simulate".into(),
@@ -480,6 +493,10 @@ pub struct Simulation {
     pub turns: Vec<Option<Axis>>,
     /// The ground truth.
     pub truth: Truth,
+    /// The wobble tilt `(δ_N, δ_E)` of every sample, radians (world frame,
+    /// [`WobbleSpec`]); empty without wobble.
+    #[cfg_attr(feature = "serde", serde(default))]
+    pub wobble_tilt: Vec<[f64; 2]>,
 }
 
 impl Simulation {
@@ -717,10 +734,20 @@ pub fn simulate(cfg: &SimConfig) -> Result<Simulation> {
     }
     motion.tumble(cfg.tumble_samples, rate, &mut motion_rng);
     let Motion {
-        attitude,
+        mut attitude,
         omega,
         labels,
     } = motion;
+    let wobble_tilt = match &cfg.wobble {
+        Some(w) => {
+            let t = wobble::tilts(w, &labels, cfg.seed);
+            for (a, d) in attitude.iter_mut().zip(&t) {
+                *a = wobble::rotation(d) * *a;
+            }
+            t
+        }
+        None => Vec::new(),
+    };
 
     // Sensors.
     let up = Vector3::new(0.0, 0.0, -1.0);
@@ -781,6 +808,7 @@ pub fn simulate(cfg: &SimConfig) -> Result<Simulation> {
             body_field,
             attitude,
         },
+        wobble_tilt,
     })
 }
 

@@ -36,6 +36,8 @@ pub(crate) struct Outcome {
     pub(crate) rcond: f64,
     pub(crate) method: Method,
     pub(crate) warnings: Vec<String>,
+    /// The per-turn wobble (`mle` only).
+    pub(crate) wobble: Option<crate::methods::mle::Wobble>,
 }
 
 impl Outcome {
@@ -58,6 +60,7 @@ impl Outcome {
             rcond,
             method,
             warnings: Vec::new(),
+            wobble: None,
         }
     }
 }

@@ -111,6 +111,10 @@ use crate::optimize::Termination;
 use crate::optimize::lm::{self, LeastSquares, LmOptions};
 use crate::quality::{Covariance, Uncertainty};
 
+#[path = "mle_wobble.rs"]
+mod wobble;
+pub use wobble::{TurnWobble, Wobble};
+
 /// Number of global parameters of the model (algorithm.md §7): `C` (9),
 /// `x0` (3), `I` (1).
 pub const N_GLOBALS: usize = 13;
@@ -173,6 +177,11 @@ pub struct MleOptions {
     /// Stop when an accepted step changes `C` and `x0` by less than this
     /// fraction of the scale of `C`, and `I` by less than this many radians.
     pub step_tolerance: f64,
+    /// Estimate a per-turn hand wobble and weight the turns by it
+    /// ([`Wobble`]; turn labels only, not [`refine_with_verticals`]).
+    /// Turns without significant wobble leave the estimate exactly as
+    /// without this option.
+    pub wobble: bool,
 }
 
 impl Default for MleOptions {
@@ -182,6 +191,7 @@ impl Default for MleOptions {
             max_iterations: 100,
             tolerance: 1e-12,
             step_tolerance: 1e-10,
+            wobble: true,
         }
     }
 }
@@ -227,6 +237,9 @@ pub struct MleResult {
     /// method on [`MleResult::covariance`] at the estimate
     /// ([`heading_weights`], [`predicted_heading_error_deg`]).
     pub predicted_heading_error_deg: f64,
+    /// The per-turn wobble estimate ([`MleOptions::wobble`]); `None` when
+    /// not estimated.
+    pub wobble: Option<Wobble>,
 }
 
 impl MleResult {
@@ -557,6 +570,8 @@ struct Problem {
     samples: Vec<Sample>,
     /// Largest |x|, for the rounding floor of the cost.
     x_scale: f64,
+    /// Per-sample wobble weights (empty: unweighted), see [`Wobble`].
+    weights: Vec<wobble::Weight>,
 }
 
 impl Problem {
@@ -601,12 +616,16 @@ impl Problem {
         Ok(Problem {
             samples: out,
             x_scale,
+            weights: Vec::new(),
         })
     }
 
     /// The projected cost `min_ψ Σ |r_i|²` at `p`, with the optimal headings
     /// written to `psi`; +∞ if not finite or `C` is singular.
     fn cost(&self, p: &Vec13, psi: &mut [Heading]) -> f64 {
+        if !self.weights.is_empty() {
+            return self.cost_weighted(p, psi);
+        }
         let (c, x0, inclination) = unpack(p);
         let Some(t) = c.try_inverse() else {
             return f64::INFINITY;
@@ -631,6 +650,9 @@ impl Problem {
 
     /// `Σ J_iᵀ J_i` and `Σ J_iᵀ r_i` at `p` and headings `psi`.
     fn normal_equations(&self, p: &Vec13, psi: &[Heading]) -> (Mat13, Vec13) {
+        if !self.weights.is_empty() {
+            return self.normal_equations_weighted(p, psi);
+        }
         let (c, x0, inclination) = unpack(p);
         let (si, ci) = inclination.sin_cos();
         let mut acc = NormalAccumulator::new();
@@ -830,7 +852,12 @@ pub fn refine(
         }
     }
     let problem = Problem::new(samples, labels)?;
-    refine_problem(&problem, offset0, correction0, opts)
+    let first = refine_problem(&problem, offset0, correction0, opts)?;
+    if opts.wobble {
+        wobble::refine_wobble(problem, first, opts)
+    } else {
+        Ok(first)
+    }
 }
 
 /// [`refine`] with a measured vertical per sample instead of turn labels:
@@ -884,6 +911,7 @@ pub fn refine_with_verticals(
     let problem = Problem {
         samples: out,
         x_scale,
+        weights: Vec::new(),
     };
     refine_problem(&problem, offset0, correction0, opts)
 }
@@ -975,6 +1003,7 @@ fn refine_problem(
         termination,
         samples_used: n,
         predicted_heading_error_deg: predicted_heading_error_deg(&weights, &covariance),
+        wobble: None,
     })
 }
 
@@ -1174,6 +1203,7 @@ impl Estimator for MleMethod {
             Method::Mle,
         );
         o.warnings = crate::methods::full::alignment_warnings(&a);
+        o.wobble = r.wobble.clone();
         Ok(o)
     }
 }

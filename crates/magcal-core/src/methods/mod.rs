@@ -22,6 +22,7 @@ pub mod full;
 pub mod functional;
 pub mod mle;
 pub mod paper;
+pub mod prior;
 pub mod robust;
 
 mod ellipsoid;
@@ -99,6 +100,9 @@ pub struct Options {
     /// Bootstrap runs for the uncertainty of methods without their own
     /// covariance (0: no uncertainty for them).
     pub bootstrap_runs: usize,
+    /// Refining an earlier calibration: the MAP estimate with a prior
+    /// ([`prior`]); none by default.
+    pub prior: prior::PriorOptions,
 }
 
 /// Largest [`Options::bootstrap_runs`] accepted (each run is a full
@@ -150,6 +154,7 @@ impl Default for Options {
             normalization: paper::Normalization::PreserveVolume,
             robust: true,
             bootstrap_runs: 16,
+            prior: prior::PriorOptions::default(),
         }
     }
 }

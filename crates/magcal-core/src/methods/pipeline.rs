@@ -241,23 +241,27 @@ pub(crate) fn calibrate_one(
     let kept_mag = subset(mag, &keep);
     let kept_labels = labels.as_ref().map(|l| subset(l, &keep));
     let kept_accel = input.accel.map(|a| subset(a, &keep));
-    let quality = assess::quality(&assess::QualityInput {
-        mag: &kept_mag,
-        labels: kept_labels.as_deref(),
-        accel: kept_accel.as_deref(),
-        offset: out.offset,
-        t_unit: out.t_unit,
-        scale,
-        inclination: out.inclination,
-        rejected: 0,
-        condition_number: 1.0 / (out.rcond * out.rcond),
-    });
-    let mut quality = quality;
-    quality.rejected_outliers = rejected;
-    quality.samples_used = mag.len() - rejected;
-    if let Some(d) = detection {
-        quality.detected_turns = d.turns;
-    }
+    let (out_inclination, out_rcond) = (out.inclination, out.rcond);
+    let quality_at = |offset: Vector3<f64>, t_unit: Matrix3<f64>| {
+        let mut q = assess::quality(&assess::QualityInput {
+            mag: &kept_mag,
+            labels: kept_labels.as_deref(),
+            accel: kept_accel.as_deref(),
+            offset,
+            t_unit,
+            scale,
+            inclination: out_inclination,
+            rejected: 0,
+            condition_number: 1.0 / (out_rcond * out_rcond),
+        });
+        q.rejected_outliers = rejected;
+        q.samples_used = mag.len() - rejected;
+        if let Some(d) = &detection {
+            q.detected_turns = d.turns.clone();
+        }
+        q
+    };
+    let mut quality = quality_at(out.offset, out.t_unit);
     if quality.coverage.fraction < 0.2 {
         warnings.push(format!(
             "the samples cover only {:.0} % of the sphere of directions (missing: {}): the ellipsoid is poorly determined — turn the device through more orientations",
@@ -324,7 +328,30 @@ pub(crate) fn calibrate_one(
         None => None,
     };
 
-    let mut cal = Calibration::new(out.method, out.offset, matrix);
+    // Refining an earlier calibration: the MAP estimate (methods::prior).
+    let (offset, matrix, uncertainty, prior_report) = match &opts.prior.prior {
+        None => (out.offset, matrix, uncertainty, None),
+        Some(p) => {
+            let radius = quality.field_strength / scale;
+            let preserve = matches!(opts.normalization, paper::Normalization::PreserveVolume);
+            let map = crate::methods::prior::refine(
+                p,
+                &out.offset,
+                &matrix,
+                uncertainty.as_ref(),
+                radius,
+                preserve,
+            )?;
+            quality = quality_at(map.offset, map.matrix / scale);
+            let u = uncertainty
+                .as_ref()
+                .map(|u| crate::methods::prior::posterior_uncertainty(u, &map.covariance));
+            (map.offset, map.matrix, u, Some(map.report))
+        }
+    };
+    let mut cal = Calibration::new(out.method, offset, matrix);
+    cal.wobble = out.wobble.take();
+    cal.prior = prior_report;
     cal.n_samples = mag.len();
     cal.steps = out.steps;
     cal.warnings = out.warnings;
