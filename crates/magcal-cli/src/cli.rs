@@ -230,6 +230,17 @@ pub struct CalibrateArgs {
     /// alignment, the turn labels).
     #[arg(long, value_name = "accel.json")]
     pub accel_cal: Option<PathBuf>,
+
+    /// Refine an earlier calibration: the fit becomes a MAP estimate with
+    /// this calibration (a magcal.calibration/1 JSON) as the prior, with
+    /// its uncertainty.covariance (or a stated default, docs/methods.md);
+    /// `log` uses a flight log's stored calibration. Off by default.
+    #[arg(long, value_name = "cal.json|log")]
+    pub prior: Option<PathBuf>,
+
+    /// No prior (overrides --prior).
+    #[arg(long)]
+    pub no_prior: bool,
 }
 
 /// Which sensor `magcal calibrate` calibrates.

@@ -340,6 +340,7 @@ fn calibrate_file(path: &Path, args: &CalibrateArgs, truth: Option<&Truth>) -> R
 
     let mut opts = Options::default();
     opts.paper.form = args.functional.form();
+    opts.prior.prior = crate::prior_cli::prior_for(args, path, flight.as_deref())?;
     let mut cal = core_calibrate(args.method.method(), &samples.input(), &opts)
         .with_context(|| format!("cannot calibrate {}", path.display()))?;
     let reduction = reduction.map(|(doc, warning)| {
@@ -375,7 +376,12 @@ fn calibrate_file(path: &Path, args: &CalibrateArgs, truth: Option<&Truth>) -> R
         log,
         adis: adis.clone(),
     };
-    let text = report::render(&cal, &ctx);
+    let mut text = report::render(&cal, &ctx);
+    text.push_str(&crate::prior_cli::report_lines(
+        &cal,
+        flight.as_deref(),
+        args,
+    ));
     let mut doc = CalibrationDoc::from_calibration(&cal);
     doc.truth = check;
     doc.adis16480 = adis.as_ref().map(AdisDoc::from_correction);

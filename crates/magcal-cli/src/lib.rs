@@ -36,6 +36,7 @@ pub mod device_commands;
 pub mod emulator;
 pub mod export_cli;
 pub mod guide;
+pub mod prior_cli;
 pub mod report;
 
 // The file formats live in magcal-io (shared with the Python package); they

@@ -76,6 +76,15 @@ pub struct CalibrationDoc {
     /// correction was undone; absent for other inputs.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub flight_log: Option<crate::flight::FlightLogDoc>,
+    /// The per-turn hand wobble `σ_w` of `mle` (methods.md, "Turn-only ML
+    /// with wobble"); absent for other methods.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub wobble: Option<magcal_core::methods::mle::Wobble>,
+    /// The prior of a MAP refinement (`--prior`) and how far each
+    /// parameter group moved, in prior σ (methods.md, "Refining an earlier
+    /// calibration"); absent without a prior.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub prior: Option<magcal_core::methods::prior::PriorReport>,
 }
 
 /// A log condensed into block means (`magcal_core::reduce`).
@@ -322,6 +331,8 @@ impl CalibrationDoc {
             source: None,
             reduction: None,
             flight_log: None,
+            wobble: cal.wobble.clone(),
+            prior: cal.prior.clone(),
         }
     }
 
@@ -342,6 +353,8 @@ impl CalibrationDoc {
         cal.quality = self.quality.clone();
         cal.uncertainty = self.uncertainty.clone();
         cal.auto = self.auto.clone();
+        cal.wobble = self.wobble.clone();
+        cal.prior = self.prior.clone();
         Ok(cal)
     }
 
