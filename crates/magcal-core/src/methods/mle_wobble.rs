@@ -138,9 +138,9 @@ impl NormalAccumulator {
         let qd = gt(&w.d, b, m);
         let qu = gt(&w.apply(&jp), b, m);
         let wd = 1.0 - w.f * w.f;
-        for i in 0..13 {
-            for j in i..13 {
-                self.qq[i][j] += wd * qd[i] * qd[j] + qu[i] * qu[j];
+        for (i, row) in self.qq.iter_mut().enumerate() {
+            for (j, acc) in row.iter_mut().enumerate().skip(i) {
+                *acc += wd * qd[i] * qd[j] + qu[i] * qu[j];
             }
         }
         let pr = w.apply(r);

@@ -201,9 +201,9 @@ fn group_map(tp_inv: &Matrix3<f64>) -> Mat12 {
     // comparison: the diagonal enters about its mean.
     let tr = (d(0, 0) + d(1, 1) + d(2, 2)) / 3.0;
     let rows = [
-        d(0, 0) - &tr,
-        d(1, 1) - &tr,
-        d(2, 2) - &tr,
+        d(0, 0) - tr,
+        d(1, 1) - tr,
+        d(2, 2) - tr,
         (d(0, 1) + d(1, 0)) * 0.5,
         (d(0, 2) + d(2, 0)) * 0.5,
         (d(1, 2) + d(2, 1)) * 0.5,
@@ -212,8 +212,8 @@ fn group_map(tp_inv: &Matrix3<f64>) -> Mat12 {
         (d(1, 0) - d(0, 1)) * 0.5,
     ];
     for (i, r) in rows.iter().enumerate() {
-        for j in 0..9 {
-            g[(3 + i, 3 + j)] = r[j];
+        for (j, v) in r.iter().enumerate() {
+            g[(3 + i, 3 + j)] = *v;
         }
     }
     g
