@@ -250,6 +250,16 @@ pub struct CalibrateArgs {
     /// (docs/methods.md, "Predicted heading error").
     #[arg(long, value_name = "DEG", default_value_t = magcal_core::methods::heading_error::DEFAULT_TURN_TILT_DEG)]
     pub turn_tilt: f64,
+    /// Refine an earlier calibration: the fit becomes a MAP estimate with
+    /// this calibration (a magcal.calibration/1 JSON) as the prior, with
+    /// its uncertainty.covariance (or a stated default, docs/methods.md);
+    /// `log` uses a flight log's stored calibration. Off by default.
+    #[arg(long, value_name = "cal.json|log")]
+    pub prior: Option<PathBuf>,
+
+    /// No prior (overrides --prior).
+    #[arg(long)]
+    pub no_prior: bool,
 }
 
 /// Which sensor `magcal calibrate` calibrates.

@@ -368,6 +368,7 @@ fn calibrate_file(path: &Path, args: &CalibrateArgs, truth: Option<&Truth>) -> R
     };
     opts.paper.form = args.functional.form();
     opts.prediction.turn_tilt_deg = args.turn_tilt;
+    opts.prior.prior = crate::prior_cli::prior_for(args, path, flight.as_deref())?;
     let mut cal = core_calibrate(args.method.method(), &samples.input(), &opts)
         .with_context(|| format!("cannot calibrate {}", path.display()))?;
     crate::conventions_cli::finish(&mut cal, &prepared);
@@ -406,7 +407,12 @@ fn calibrate_file(path: &Path, args: &CalibrateArgs, truth: Option<&Truth>) -> R
         log,
         adis: adis.clone(),
     };
-    let text = report::render(&cal, &ctx);
+    let mut text = report::render(&cal, &ctx);
+    text.push_str(&crate::prior_cli::report_lines(
+        &cal,
+        flight.as_deref(),
+        args,
+    ));
     let mut doc = CalibrationDoc::from_calibration(&cal);
     doc.truth = check;
     doc.adis16480 = adis.as_ref().map(AdisDoc::from_correction);

@@ -52,6 +52,7 @@ pub mod export_cli;
 pub mod guide;
 pub mod guide_tui;
 pub mod guide_view;
+pub mod prior_cli;
 pub mod report;
 pub mod verdict;
 

@@ -220,6 +220,11 @@ pub struct Calibration {
     /// The predicted heading error with its breakdown (noise, turn tilt,
     /// residual widening; two measures), when the method computed it.
     pub heading_error: Option<crate::methods::heading_error::HeadingErrorReport>,
+    /// The per-turn hand wobble of `mle` (`None` for other methods).
+    pub wobble: Option<crate::methods::mle::Wobble>,
+    /// The prior of a MAP refinement and its pull per parameter group
+    /// (`None` without a prior).
+    pub prior: Option<crate::methods::prior::PriorReport>,
 }
 
 impl Calibration {
@@ -238,6 +243,8 @@ impl Calibration {
             conventions: None,
             earth_field: None,
             heading_error: None,
+            wobble: None,
+            prior: None,
         }
     }
 

@@ -106,6 +106,15 @@ pub struct CalibrationDoc {
     /// heading error"); absent when not computed.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub heading_error: Option<magcal_core::methods::heading_error::HeadingErrorReport>,
+    /// The per-turn hand wobble `σ_w` of `mle` (methods.md, "Turn-only ML
+    /// with wobble"); absent for other methods.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub wobble: Option<magcal_core::methods::mle::Wobble>,
+    /// The prior of a MAP refinement (`--prior`) and how far each
+    /// parameter group moved, in prior σ (methods.md, "Refining an earlier
+    /// calibration"); absent without a prior.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub prior: Option<magcal_core::methods::prior::PriorReport>,
 }
 
 /// A log condensed into block means (`magcal_core::reduce`).
@@ -358,6 +367,8 @@ impl CalibrationDoc {
             conventions: cal.conventions.clone(),
             earth_field: cal.earth_field.clone(),
             heading_error: cal.heading_error.clone(),
+            wobble: cal.wobble.clone(),
+            prior: cal.prior.clone(),
         }
     }
 
@@ -381,6 +392,8 @@ impl CalibrationDoc {
         cal.conventions = self.conventions.clone();
         cal.earth_field = self.earth_field.clone();
         cal.heading_error = self.heading_error.clone();
+        cal.wobble = self.wobble.clone();
+        cal.prior = self.prior.clone();
         Ok(cal)
     }
 

@@ -39,6 +39,8 @@ pub(crate) struct Outcome {
     /// How the signs were settled (set by `accel`; the pipeline settles
     /// the turn methods').
     pub(crate) conventions: Option<crate::conventions::ConventionsReport>,
+    /// The per-turn wobble (`mle` only).
+    pub(crate) wobble: Option<crate::methods::mle::Wobble>,
 }
 
 impl Outcome {
@@ -62,6 +64,7 @@ impl Outcome {
             method,
             warnings: Vec::new(),
             conventions: None,
+            wobble: None,
         }
     }
 }

@@ -23,6 +23,7 @@ pub mod functional;
 pub mod heading_error;
 pub mod mle;
 pub mod paper;
+pub mod prior;
 pub mod robust;
 
 mod ellipsoid;
@@ -105,6 +106,9 @@ pub struct Options {
     pub conventions: crate::conventions::ConventionOptions,
     /// The predicted heading error's assumptions ([`heading_error`]).
     pub prediction: heading_error::PredictionOptions,
+    /// Refining an earlier calibration: the MAP estimate with a prior
+    /// ([`prior`]); none by default.
+    pub prior: prior::PriorOptions,
 }
 
 /// Largest [`Options::bootstrap_runs`] accepted (each run is a full
@@ -159,6 +163,7 @@ impl Default for Options {
             bootstrap_runs: 16,
             conventions: crate::conventions::ConventionOptions::default(),
             prediction: heading_error::PredictionOptions::default(),
+            prior: prior::PriorOptions::default(),
         }
     }
 }
