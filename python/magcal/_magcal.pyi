@@ -80,6 +80,8 @@ class MagcalError(Exception):
 
     kind: str
     details: dict[str, Any]
+    code: str
+    """The stable machine-readable code, e.g. ``"E001-too-few-samples"`` (docs/errors.md)."""
 
 class RefusedError(MagcalError):
     """The data cannot be calibrated (the base of the refusals)."""

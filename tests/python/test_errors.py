@@ -287,3 +287,22 @@ def test_an_exception_in_the_objective_propagates_unchanged() -> None:
         magcal.discrete_newton(lambda x: "no", [1.0])
     with pytest.raises(TypeError, match="callable"):
         magcal.discrete_newton(42, [1.0])  # type: ignore[arg-type]
+
+
+def test_every_error_has_its_stable_code(sim: magcal.Simulation, tmp_path: Path) -> None:
+    """`code` is the stable code of docs/errors.md, and survives pickling."""
+    import pickle
+
+    with pytest.raises(magcal.InsufficientDataError) as e:
+        magcal.calibrate(sim.mag[:5])
+    assert e.value.code == "E001-too-few-samples"
+    assert pickle.loads(pickle.dumps(e.value)).code == "E001-too-few-samples"
+    flat = sphere() * [1.0, 1.0, 0.0] + [0.0, 0.0, 0.3]
+    with pytest.raises(magcal.InsufficientDataError) as e:
+        magcal.fit_ellipsoid(flat)
+    assert e.value.code == "E003-planar-data"
+    p = tmp_path / "header.csv"
+    p.write_text("t,mx,my,mz\n")
+    with pytest.raises(magcal.MagcalError) as e:
+        magcal.read_log(p)
+    assert e.value.code == "E101-csv-no-data-rows"

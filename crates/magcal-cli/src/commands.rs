@@ -270,6 +270,9 @@ struct Loaded {
     log: Option<String>,
     reduction: Option<(ReductionDoc, String)>,
     flight: Option<Box<magcal_io::flight::FlightLog>>,
+    /// Further warnings of the input (a log.bin's skipped non-finite
+    /// records).
+    warnings: Vec<String>,
 }
 
 fn load(path: &Path, compass: Option<usize>) -> Result<Loaded> {
@@ -299,22 +302,36 @@ fn load(path: &Path, compass: Option<usize>) -> Result<Loaded> {
             });
             Loaded {
                 log: Some(l.summary()),
+                warnings: l
+                    .non_finite_warning()
+                    .into_iter()
+                    .chain(l.damage_warning())
+                    .collect(),
                 samples: l.samples,
                 reduction,
                 flight: None,
             }
         }
         CalibrationInput::Csv(samples) => Loaded {
+            reduction: samples.condensed.map(|c| {
+                let doc = ReductionDoc {
+                    records: c.rows,
+                    block: c.block,
+                    blocks: samples.len(),
+                };
+                (doc, c.warning(samples.len()))
+            }),
             samples,
             log: None,
-            reduction: None,
             flight: None,
+            warnings: Vec::new(),
         },
         CalibrationInput::Flight(f) => Loaded {
             log: Some(f.summary()),
             samples: f.samples.clone(),
             reduction: None,
             flight: Some(f),
+            warnings: Vec::new(),
         },
     })
 }
@@ -331,6 +348,7 @@ fn calibrate_file(path: &Path, args: &CalibrateArgs, truth: Option<&Truth>) -> R
         log,
         reduction,
         flight,
+        warnings: input_warnings,
     } = load(path, args.compass)?;
     let is_log = log.is_some();
     if let Some(p) = &args.accel_cal {
@@ -349,6 +367,7 @@ fn calibrate_file(path: &Path, args: &CalibrateArgs, truth: Option<&Truth>) -> R
     if let Some(f) = &flight {
         cal.warnings.extend(f.warnings.iter().cloned());
     }
+    cal.warnings.extend(input_warnings);
 
     let adis = if args.registers {
         let mean = mean_magnitude(&cal, &samples.mag);
@@ -416,7 +435,18 @@ pub fn calibrate(args: &CalibrateArgs) -> Result<()> {
     }
     let truth = args.truth.as_deref().map(read_truth).transpose()?;
     if let [path] = args.files.as_slice() {
-        let Outcome { text, doc } = calibrate_file(path, args, truth.as_ref())?;
+        let Outcome { text, doc } = match calibrate_file(path, args, truth.as_ref()) {
+            Ok(o) => o,
+            Err(e) => {
+                // The refusal as a JSON document too, for scripts (the
+                // error on stderr as always).
+                if let Some(p) = &args.json {
+                    let doc = crate::error_codes::error_document(path, &e);
+                    let _ = emit(&Some(p.clone()), b"", to_pretty(&doc).as_bytes());
+                }
+                return Err(e);
+            }
+        };
         return emit(&args.json, text.as_bytes(), doc.to_json_pretty().as_bytes());
     }
     anyhow::ensure!(
@@ -443,7 +473,7 @@ pub fn calibrate(args: &CalibrateArgs) -> Result<()> {
             }
             Err(e) => {
                 text.push_str(&format!("magcal: {}\n", render_error(&e)));
-                docs.push(serde_json::json!({ "source": name, "error": render_error(&e) }));
+                docs.push(crate::error_codes::error_document(path, &e));
                 first_err.get_or_insert(e);
             }
         }

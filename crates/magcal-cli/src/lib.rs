@@ -23,6 +23,7 @@
 //! - [`export_cli`] — `magcal export` and `magcal apply`.
 //! - [`commands`], [`device_commands`] — what each subcommand does, and the
 //!   exit codes.
+//! - [`error_codes`] — the stable code of an error (`docs/errors.md`).
 //!
 //! The user-facing references are `docs/cli.md`, `docs/device.md` and
 //! `docs/log-format.md`.
@@ -34,6 +35,7 @@ pub mod commands;
 pub mod device;
 pub mod device_commands;
 pub mod emulator;
+pub mod error_codes;
 pub mod export_cli;
 pub mod guide;
 pub mod report;

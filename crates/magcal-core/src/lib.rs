@@ -24,6 +24,7 @@
 
 pub mod accel_cal;
 pub mod calibration;
+pub mod codes;
 pub mod compare;
 pub mod coverage;
 pub mod error;

@@ -181,6 +181,9 @@ pub struct Samples {
     pub lines: Vec<u64>,
     /// Header names that were not used, as written in the file.
     pub ignored_columns: Vec<String>,
+    /// How a long CSV was condensed into block means on the way in
+    /// ([`crate::csv_stream`]); `None` when every row is a sample.
+    pub condensed: Option<crate::csv_stream::Condensed>,
 }
 
 impl Samples {
@@ -283,17 +286,23 @@ pub fn read_path_accel(path: &Path) -> Result<Samples, InputError> {
 struct LineIndex<'a> {
     bytes: &'a [u8],
     newlines: Vec<usize>,
+    /// Lines of the input before `bytes` (a chunk of a streamed file).
+    offset: u64,
 }
 
 impl<'a> LineIndex<'a> {
-    fn new(bytes: &'a [u8]) -> Self {
+    fn new(bytes: &'a [u8], offset: u64) -> Self {
         let newlines = bytes
             .iter()
             .enumerate()
             .filter(|(_, b)| **b == b'\n')
             .map(|(i, _)| i)
             .collect();
-        LineIndex { bytes, newlines }
+        LineIndex {
+            bytes,
+            newlines,
+            offset,
+        }
     }
 
     fn line(&self, pos: Option<&csv::Position>) -> u64 {
@@ -310,7 +319,7 @@ impl<'a> LineIndex<'a> {
                 _ => break,
             }
         }
-        1 + self.newlines.partition_point(|&n| n < b) as u64
+        1 + self.offset + self.newlines.partition_point(|&n| n < b) as u64
     }
 
     /// The csv error, with ragged rows reported at their true line.
@@ -353,7 +362,17 @@ fn delimiter(bytes: &[u8]) -> u8 {
 }
 
 fn parse(bytes: &[u8], require_mag: bool) -> Result<Samples, InputError> {
-    let lines = LineIndex::new(bytes);
+    parse_chunk(bytes, require_mag, 0)
+}
+
+/// [`parse`] of a chunk of a streamed file whose line 1 is the input's line
+/// `line_offset + 1` ([`crate::csv_stream`]).
+pub(crate) fn parse_chunk(
+    bytes: &[u8],
+    require_mag: bool,
+    line_offset: u64,
+) -> Result<Samples, InputError> {
+    let lines = LineIndex::new(bytes, line_offset);
     let delim = delimiter(bytes);
     let mut rdr = csv::ReaderBuilder::new()
         .has_headers(false)

@@ -125,7 +125,8 @@ impl Default for ReadOptions {
 pub enum CalibrationInput {
     /// A `log.bin`, streamed through the block reducer.
     Log(Box<LogSamples>),
-    /// A CSV, read whole.
+    /// A CSV, streamed (condensed into block means beyond
+    /// [`ReadOptions::max_blocks`] rows, [`crate::csv_stream`]).
     Csv(Samples),
     /// An ArduPilot or PX4 flight log, the onboard correction undone.
     Flight(Box<FlightLog>),
@@ -145,8 +146,17 @@ impl CalibrationInput {
     /// condensed into blocks, a flight log's notes).
     pub fn warnings(&self) -> Vec<String> {
         match self {
-            CalibrationInput::Log(l) => l.reduction_warning().into_iter().collect(),
-            CalibrationInput::Csv(_) => Vec::new(),
+            CalibrationInput::Log(l) => l
+                .reduction_warning()
+                .into_iter()
+                .chain(l.non_finite_warning())
+                .chain(l.damage_warning())
+                .collect(),
+            CalibrationInput::Csv(s) => s
+                .condensed
+                .map(|c| c.warning(s.len()))
+                .into_iter()
+                .collect(),
             CalibrationInput::Flight(f) => f.warnings.clone(),
         }
     }
@@ -217,7 +227,9 @@ pub fn read_stream<R: Read>(mut r: R, opts: &ReadOptions) -> Result<CalibrationI
             whole,
             opts.max_blocks,
         )?)),
-        Detected::Csv => CalibrationInput::Csv(crate::csv_input::read(whole)?),
+        Detected::Csv => {
+            CalibrationInput::Csv(crate::csv_stream::read_reduced(whole, opts.max_blocks)?)
+        }
         Detected::DataFlash => {
             let mut data = Vec::new();
             whole.read_to_end(&mut data).map_err(|source| Error::Open {

@@ -76,6 +76,10 @@ pub struct CalibrationDoc {
     /// correction was undone; absent for other inputs.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub flight_log: Option<crate::flight::FlightLogDoc>,
+    /// Each of `warnings` with its stable code and severity, in the same
+    /// order (`magcal_core::codes`; `docs/errors.md` lists the codes).
+    #[serde(default)]
+    pub warning_details: Vec<crate::codes::WarningDoc>,
 }
 
 /// A log condensed into block means (`magcal_core::reduce`).
@@ -322,6 +326,7 @@ impl CalibrationDoc {
             source: None,
             reduction: None,
             flight_log: None,
+            warning_details: crate::codes::warning_docs(&cal.warnings),
         }
     }
 

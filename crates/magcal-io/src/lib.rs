@@ -3,7 +3,8 @@
 //! magcal's file formats, shared by the `magcal` command (magcal-cli) and
 //! the Python package (magcal-py):
 //!
-//! - [`csv_input`] — reading magnetometer logs from CSV.
+//! - [`csv_input`] — reading magnetometer logs from CSV; [`csv_stream`]
+//!   the same in bounded memory (long inputs condensed into block means).
 //! - [`logfile`] — the crash-safe `log.bin` container (writer and reader).
 //! - [`log_input`] — a `log.bin` as calibration input, turns labelled, and
 //!   the one reader of calibration inputs ([`log_input::read_for_calibration`]).
@@ -27,7 +28,9 @@
 
 pub mod adis16480;
 pub mod ardupilot;
+pub mod codes;
 pub mod csv_input;
+pub mod csv_stream;
 pub mod dataflash;
 pub mod error;
 pub mod flight;

@@ -30,6 +30,9 @@ pub struct LogSamples {
     pub block: usize,
     /// Valid records read.
     pub records: u64,
+    /// Records skipped for a NaN or infinite magnetometer reading, and the
+    /// record number (`seq`) of the first of them.
+    pub non_finite: (u64, Option<u64>),
 }
 
 impl LogSamples {
@@ -45,6 +48,32 @@ impl LogSamples {
                 self.block,
                 self.samples.len(),
                 (self.block as f64).sqrt()
+            )
+        })
+    }
+
+    /// The warning a calibration of these samples carries when records
+    /// with a NaN or infinite magnetometer reading were skipped (naming the
+    /// first), `None` otherwise.
+    pub fn non_finite_warning(&self) -> Option<String> {
+        let (n, first) = self.non_finite;
+        (n > 0).then(|| {
+            format!(
+                "{n} record(s) hold a non-finite magnetometer reading and were skipped (the first is record {})",
+                first.unwrap_or(0)
+            )
+        })
+    }
+
+    /// The warning a calibration of these samples carries when damaged
+    /// records were skipped or the log ends inside a record, `None`
+    /// otherwise.
+    pub fn damage_warning(&self) -> Option<String> {
+        let st = &self.stats;
+        (st.corrupt > 0 || st.truncated_bytes > 0).then(|| {
+            format!(
+                "the log.bin is damaged: {} damaged record(s) skipped (CRC mismatch), {} trailing byte(s) of a cut record ignored",
+                st.corrupt, st.truncated_bytes
             )
         })
     }
@@ -108,9 +137,11 @@ pub fn read_reduced<R: Read>(input: R, max_blocks: usize) -> Result<LogSamples, 
     // (A limit this large never merges: every record is kept.)
     let mut reducer = BlockReducer::new(max_blocks.min(1 << 40));
     let mut non_finite = 0u64;
+    let mut first_non_finite = None;
     for rec in reader.by_ref() {
         let m = rec.mag(&header);
         if m.iter().any(|v| !v.is_finite()) {
+            first_non_finite.get_or_insert(u64::from(rec.seq()));
             non_finite += 1;
             continue;
         }
@@ -131,6 +162,7 @@ pub fn read_reduced<R: Read>(input: R, max_blocks: usize) -> Result<LogSamples, 
         return Err(LogError::NoRecords {
             corrupt: stats.corrupt,
             non_finite,
+            first_non_finite,
             truncated_bytes: stats.truncated_bytes,
         });
     }
@@ -160,6 +192,7 @@ pub fn read_reduced<R: Read>(input: R, max_blocks: usize) -> Result<LogSamples, 
         stats: reader.stats(),
         block: r.block,
         records: r.samples,
+        non_finite: (non_finite, first_non_finite),
     })
 }
 

@@ -74,7 +74,9 @@ static EXCEPTIONS: PyOnceLock<Exceptions> = PyOnceLock::new();
 
 const MAGCAL_DOC: &str = "Base class of every error magcal raises on purpose.\n\n\
 Attributes:\n    kind: the name of the Rust error variant, e.g. ``'TooFewSamples'``.\n    \
-details: a dict of that variant's data (counts, indices, values).";
+details: a dict of that variant's data (counts, indices, values).\n    \
+code: the stable machine-readable code, e.g. ``'E001-too-few-samples'`` \
+(docs/errors.md lists them).";
 
 fn new_class<'py>(
     py: Python<'py>,
@@ -260,10 +262,23 @@ impl<'py> IntoPyObject<'py> for Detail {
     }
 }
 
-/// Builds the exception instance: `cls(message)` with `kind` and
-/// `details` set.
+/// Builds the exception instance: `cls(message)` with `kind`, `details`
+/// and `code` set (the code looked up from `kind` and the message,
+/// `magcal_core::codes::error_code`).
 pub fn make_err(class: Class, kind: &str, message: String, details: Vec<(&str, Detail)>) -> PyErr {
-    Python::attach(|py| match build(py, class, kind, message, details) {
+    let code = magcal_core::codes::error_code(kind, &message);
+    make_err_coded(class, kind, code, message, details)
+}
+
+/// As [`make_err`], with the code given.
+pub fn make_err_coded(
+    class: Class,
+    kind: &str,
+    code: &str,
+    message: String,
+    details: Vec<(&str, Detail)>,
+) -> PyErr {
+    Python::attach(|py| match build(py, class, kind, code, message, details) {
         Ok(e) | Err(e) => e,
     })
 }
@@ -272,6 +287,7 @@ fn build(
     py: Python<'_>,
     class: Class,
     kind: &str,
+    code: &str,
     message: String,
     details: Vec<(&str, Detail)>,
 ) -> PyResult<PyErr> {
@@ -290,6 +306,7 @@ fn build(
     };
     let inst = cls.bind(py).call1((message,))?;
     inst.setattr("kind", kind)?;
+    inst.setattr("code", code)?;
     let d = PyDict::new(py);
     for (k, v) in details {
         d.set_item(k, v)?;
@@ -828,9 +845,10 @@ impl From<IoError> for PyErr {
         } else {
             Class::LogFormat
         };
-        make_err(
+        make_err_coded(
             class,
             kind,
+            e.code(),
             e.to_string(),
             vec![("debug", Detail::Text(format!("{e:?}")))],
         )

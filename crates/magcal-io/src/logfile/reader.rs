@@ -41,13 +41,16 @@ pub enum LogError {
     },
     /// A readable header but not one usable record after it.
     #[error(
-        "the log.bin has no records after its header ({corrupt} damaged, {non_finite} with a non-finite magnetometer reading, {truncated_bytes} trailing bytes of a cut record): the capture stopped before the first sample — record again"
+        "the log.bin has no records after its header ({corrupt} damaged, {non_finite} with a non-finite magnetometer reading{}, {truncated_bytes} trailing bytes of a cut record): the capture stopped before the first sample — record again",
+        first_non_finite.map(|k| format!(" (the first is record {k})")).unwrap_or_default()
     )]
     NoRecords {
         /// Damaged records skipped.
         corrupt: u64,
         /// Records skipped for a NaN or infinite magnetometer reading.
         non_finite: u64,
+        /// The record number (`seq`, 0-based) of the first of them.
+        first_non_finite: Option<u64>,
         /// Bytes of a record cut at the end.
         truncated_bytes: usize,
     },
