@@ -424,9 +424,9 @@ fn case(n: &str, dir: &Path) -> (Outcome, PathBuf) {
                 .map(|(i, l)| {
                     let mut c: Vec<String> = l.split(',').map(str::to_string).collect();
                     if i >= half {
-                        for k in 1..4 {
-                            let v: f64 = c[k].parse().unwrap();
-                            c[k] = format!("{}", 1000.0 * v);
+                        for cell in c.iter_mut().skip(1).take(3) {
+                            let v: f64 = cell.parse().unwrap();
+                            *cell = format!("{}", 1000.0 * v);
                         }
                     }
                     c.join(",")
@@ -545,6 +545,7 @@ fn case(n: &str, dir: &Path) -> (Outcome, PathBuf) {
 }
 
 /// A serial line where nothing ever answers.
+#[derive(Debug)]
 struct Silent;
 
 impl std::io::Read for Silent {

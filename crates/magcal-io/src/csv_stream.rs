@@ -93,11 +93,11 @@ struct Sink {
 
 impl Sink {
     fn push_reduced(r: &mut BlockReducer, s: &Samples) {
-        for i in 0..s.mag.len() {
+        for (i, (&line, &mag)) in s.lines.iter().zip(&s.mag).enumerate() {
             r.push(
-                s.lines[i],
+                line,
                 s.time.as_ref().map_or(i as f64, |t| t[i]),
-                s.mag[i],
+                mag,
                 s.accel.as_ref().map(|a| a[i]),
                 s.gyro.as_ref().map(|g| g[i]),
             );
