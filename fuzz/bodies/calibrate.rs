@@ -70,10 +70,10 @@ pub fn run(data: &[u8]) {
         input = input.with_accel(&accel);
     }
     if ctl[1] & 4 != 0 {
-        input.gyro = Some(&gyro);
+        input.gyro = Some(gyro.as_slice());
     }
     if ctl[1] & 8 != 0 {
-        input.time = Some(&time);
+        input.time = Some(time.as_slice());
     }
     let mut opts = Options {
         robust: ctl[1] & 16 != 0,
