@@ -298,7 +298,12 @@ fn case(n: &str, dir: &Path) -> (Outcome, PathBuf) {
             let r: Vec<String> = (0..200)
                 .map(|i| {
                     let a = i as f64 * 0.05;
-                    format!("{i},{},{},0.3", 0.5 * a.cos(), 0.5 * a.sin())
+                    format!(
+                        "{i},{},{},{}",
+                        0.5 * a.cos(),
+                        0.5 * a.sin(),
+                        0.3 + 0.1 * a.cos()
+                    )
                 })
                 .collect();
             run(csv("plane.csv", csv_of("t,mx,my,mz", &r)), &[])
