@@ -276,6 +276,9 @@ struct Loaded {
     /// The sensor's identity, when the input has one.
     sensor: Option<magcal_io::provenance::SensorDoc>,
     capture_correction: Option<magcal_io::log_input::CaptureCorrectionDoc>,
+    /// Further warnings of the input (a log.bin's skipped non-finite
+    /// records).
+    warnings: Vec<String>,
 }
 
 fn load(path: &Path, compass: Option<usize>) -> Result<Loaded> {
@@ -308,6 +311,11 @@ fn load(path: &Path, compass: Option<usize>) -> Result<Loaded> {
                 recording: crate::conventions_cli::Recording::from_log_header(&l.header),
                 log: Some(l.summary()),
                 capture_correction: l.capture_correction_doc(),
+                warnings: l
+                    .non_finite_warning()
+                    .into_iter()
+                    .chain(l.damage_warning())
+                    .collect(),
                 samples: l.samples,
                 reduction,
                 flight: None,
@@ -317,13 +325,21 @@ fn load(path: &Path, compass: Option<usize>) -> Result<Loaded> {
         }
         CalibrationInput::Csv(samples) => Loaded {
             recording: Default::default(),
+            reduction: samples.condensed.map(|c| {
+                let doc = ReductionDoc {
+                    records: c.rows,
+                    block: c.block,
+                    blocks: samples.len(),
+                };
+                (doc, c.warning(samples.len()))
+            }),
             samples,
             log: None,
-            reduction: None,
             flight: None,
             hash,
             sensor,
             capture_correction: None,
+            warnings: Vec::new(),
         },
         CalibrationInput::Flight(f) => Loaded {
             recording: crate::conventions_cli::Recording::from_flight(&f),
@@ -334,6 +350,7 @@ fn load(path: &Path, compass: Option<usize>) -> Result<Loaded> {
             hash,
             sensor,
             capture_correction: None,
+            warnings: Vec::new(),
         },
     })
 }
@@ -354,6 +371,7 @@ fn calibrate_file(path: &Path, args: &CalibrateArgs, truth: Option<&Truth>) -> R
         hash,
         sensor,
         capture_correction,
+        warnings: input_warnings,
     } = load(path, args.compass)?;
     let is_log = log.is_some();
     if let Some(p) = &args.accel_cal {
@@ -379,6 +397,7 @@ fn calibrate_file(path: &Path, args: &CalibrateArgs, truth: Option<&Truth>) -> R
     if let Some(f) = &flight {
         cal.warnings.extend(f.warnings.iter().cloned());
     }
+    cal.warnings.extend(input_warnings);
 
     let adis = if args.registers {
         crate::conventions_cli::refuse_mirrored_registers(&cal)
@@ -476,7 +495,18 @@ pub fn calibrate(args: &CalibrateArgs) -> Result<()> {
             let row = outcome.as_ref().map(|o| &o.doc).map_err(render_error);
             crate::batch::write_summary(s, &[(path.display().to_string(), row)])?;
         }
-        let Outcome { text, doc } = outcome?;
+        let Outcome { text, doc } = match outcome {
+            Ok(o) => o,
+            Err(e) => {
+                // The refusal as a JSON document too, for scripts (the
+                // error on stderr as always).
+                if let Some(p) = &args.json {
+                    let doc = crate::error_codes::error_document(path, &e);
+                    let _ = emit(&Some(p.clone()), b"", to_pretty(&doc).as_bytes());
+                }
+                return Err(e);
+            }
+        };
         return emit(&args.json, text.as_bytes(), doc.to_json_pretty().as_bytes());
     }
     anyhow::ensure!(
@@ -521,7 +551,7 @@ pub fn calibrate(args: &CalibrateArgs) -> Result<()> {
             }
             Err(e) => {
                 text.push_str(&format!("magcal: {}\n", render_error(&e)));
-                docs.push(serde_json::json!({ "source": name, "error": render_error(&e) }));
+                docs.push(crate::error_codes::error_document(path, &e));
                 first_err.get_or_insert(e);
             }
         }

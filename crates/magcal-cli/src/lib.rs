@@ -32,6 +32,7 @@
 //! - [`conventions_cli`] — the sign conventions and the Earth field model.
 //! - [`commands`], [`device_commands`] — what each subcommand does, and the
 //!   exit codes.
+//! - [`error_codes`] — the stable code of an error (`docs/errors.md`).
 //!
 //! The user-facing references are `docs/cli.md`, `docs/device.md` and
 //! `docs/log-format.md`.
@@ -48,6 +49,7 @@ pub mod device_commands;
 #[cfg(feature = "device")]
 pub mod emulator;
 pub mod entry;
+pub mod error_codes;
 pub mod export_cli;
 pub mod guide;
 pub mod guide_tui;

@@ -115,6 +115,10 @@ pub struct CalibrationDoc {
     /// calibration"); absent without a prior.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub prior: Option<magcal_core::methods::prior::PriorReport>,
+    /// Each of `warnings` with its stable code and severity, in the same
+    /// order (`magcal_core::codes`; `docs/errors.md` lists the codes).
+    #[serde(default)]
+    pub warning_details: Vec<crate::codes::WarningDoc>,
 }
 
 /// A log condensed into block means (`magcal_core::reduce`).
@@ -369,6 +373,7 @@ impl CalibrationDoc {
             heading_error: cal.heading_error.clone(),
             wobble: cal.wobble.clone(),
             prior: cal.prior.clone(),
+            warning_details: crate::codes::warning_docs(&cal.warnings),
         }
     }
 
