@@ -216,3 +216,20 @@ def test_adis16480_registers(sim: magcal.Simulation) -> None:
         cal.adis16480_registers("loud")
     with pytest.raises(TypeError):
         cal.adis16480_registers([1])  # type: ignore[arg-type]
+
+
+def test_robust_false_turns_screening_off_and_the_json_says_so(sim: magcal.Simulation) -> None:
+    mag = np.array(sim.mag, dtype=float)
+    mag[100, 0] += 1.0  # one gross spike
+    on = json.loads(magcal.calibrate(mag, method="sym").to_json())
+    assert on["screening"]["enabled"] is True
+    assert on["screening"]["rejected"] >= 1
+    assert on["screening"]["ranges"][0]["first"] == 100
+    assert on["screening"]["ranges"][0]["kind"] == "spike"
+    scores = on["model_selection"]["cv"]["scores"]
+    assert [s["model"] for s in scores] == ["sphere", "diag", "sym"]
+    assert all(s["cv_rms"] is not None for s in scores)
+    off = json.loads(magcal.calibrate(mag, method="sym", robust=False).to_json())
+    assert off["screening"]["enabled"] is False
+    assert off["screening"]["rejected"] == 0
+    assert off["quality"]["rejected_outliers"] == 0

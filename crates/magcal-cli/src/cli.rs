@@ -160,6 +160,11 @@ pub struct CalibrateArgs {
     #[arg(long, value_enum, default_value_t = FunctionalArg::Range)]
     pub functional: FunctionalArg,
 
+    /// Turn the outlier screening off: every sample is fitted, none is
+    /// rejected (the JSON's "screening" says "enabled": false).
+    #[arg(long)]
+    pub no_robust: bool,
+
     /// Also write the calibration as JSON (schema magcal.calibration/1) to
     /// PATH; '-' writes it to stdout and the report to stderr.
     #[arg(long, value_name = "PATH|-")]

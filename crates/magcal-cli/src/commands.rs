@@ -340,6 +340,7 @@ fn calibrate_file(path: &Path, args: &CalibrateArgs, truth: Option<&Truth>) -> R
 
     let mut opts = Options::default();
     opts.paper.form = args.functional.form();
+    opts.robust = !args.no_robust;
     let mut cal = core_calibrate(args.method.method(), &samples.input(), &opts)
         .with_context(|| format!("cannot calibrate {}", path.display()))?;
     let reduction = reduction.map(|(doc, warning)| {

@@ -978,3 +978,63 @@ fn a_ulog_is_read_and_refused_for_too_few_samples() {
         stderr(&o)
     );
 }
+
+#[test]
+fn no_robust_turns_screening_off_and_the_json_says_so() {
+    let (header, rows) = sample_rows();
+    let mut text = format!("{header}\n");
+    for (i, r) in rows.iter().enumerate() {
+        if i == 100 {
+            // one gross spike: mx + 1 G
+            let mut f: Vec<String> = r.split(',').map(str::to_string).collect();
+            let mx: f64 = f[1].parse().unwrap();
+            f[1] = format!("{}", mx + 1.0);
+            text.push_str(&f.join(","));
+        } else {
+            text.push_str(r);
+        }
+        text.push('\n');
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let p = write(dir.path(), "spiked.csv", &text);
+    let doc = |extra: &[&str]| -> Value {
+        let mut args = vec!["calibrate", s(&p), "--method", "sym", "--json", "-"];
+        args.extend_from_slice(extra);
+        let o = run(&args);
+        assert_eq!(code(&o), 0, "{}", stderr(&o));
+        serde_json::from_str(&stdout(&o)).unwrap()
+    };
+    let on = doc(&[]);
+    assert_eq!(on["screening"]["enabled"], true);
+    assert!(on["screening"]["rejected"].as_u64().unwrap() >= 1);
+    assert_eq!(
+        on["screening"]["rejected"],
+        on["quality"]["rejected_outliers"]
+    );
+    let spike = &on["screening"]["ranges"][0];
+    assert_eq!(spike["first"], 100, "{spike}");
+    assert_eq!(spike["kind"], "spike");
+    let scores = on["model_selection"]["cv"]["scores"].as_array().unwrap();
+    assert_eq!(scores.len(), 3);
+    assert_eq!(scores[0]["model"], "sphere");
+    assert!(on["model_selection"]["held"].as_array().unwrap().is_empty());
+    let off = doc(&["--no-robust"]);
+    assert_eq!(off["screening"]["enabled"], false);
+    assert_eq!(off["screening"]["rejected"], 0);
+    assert_eq!(off["quality"]["rejected_outliers"], 0);
+}
+
+#[test]
+fn a_still_recording_is_refused_exit_1() {
+    let p = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../../tests/data/real/sunsided_unmoved_x_forward_head.csv");
+    for method in ["auto", "sym", "mle", "accel"] {
+        let o = run(&["calibrate", s(&p), "--method", method]);
+        assert_eq!(code(&o), 1, "{method}: {}", stderr(&o));
+        assert!(
+            stderr(&o).contains("cover too few directions"),
+            "{method}: {}",
+            stderr(&o)
+        );
+    }
+}

@@ -211,6 +211,12 @@ pub struct Calibration {
     pub uncertainty: Option<crate::quality::Uncertainty>,
     /// How `auto` chose the method (`None` for a method asked by name).
     pub auto: Option<AutoReport>,
+    /// What the outlier screening rejected and where
+    /// ([`crate::methods::screening`]).
+    pub screening: Option<crate::methods::screening::ScreeningReport>,
+    /// Out-of-sample evidence for the model and which parameters the data
+    /// determined ([`crate::methods::selection`]).
+    pub model_selection: Option<crate::methods::selection::ModelSelection>,
 }
 
 impl Calibration {
@@ -226,6 +232,8 @@ impl Calibration {
             quality: None,
             uncertainty: None,
             auto: None,
+            screening: None,
+            model_selection: None,
         }
     }
 

@@ -76,6 +76,16 @@ pub struct CalibrationDoc {
     /// correction was undone; absent for other inputs.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub flight_log: Option<crate::flight::FlightLogDoc>,
+    /// What the outlier screening rejected and where (fraction, index and
+    /// time ranges, coherent groups and their joint test); absent in
+    /// documents that predate it.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub screening: Option<magcal_core::methods::screening::ScreeningReport>,
+    /// Cross-validation scores of the ellipsoid models, the parameters
+    /// the data determined and those held (with their Cramér–Rao σ), and
+    /// a heading method's assumption check.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub model_selection: Option<magcal_core::methods::selection::ModelSelection>,
 }
 
 /// A log condensed into block means (`magcal_core::reduce`).
@@ -322,6 +332,8 @@ impl CalibrationDoc {
             source: None,
             reduction: None,
             flight_log: None,
+            screening: cal.screening.clone(),
+            model_selection: cal.model_selection.clone(),
         }
     }
 
@@ -342,6 +354,8 @@ impl CalibrationDoc {
         cal.quality = self.quality.clone();
         cal.uncertainty = self.uncertainty.clone();
         cal.auto = self.auto.clone();
+        cal.screening = self.screening.clone();
+        cal.model_selection = self.model_selection.clone();
         Ok(cal)
     }
 

@@ -607,6 +607,39 @@ impl EllipsoidAccumulator {
     }
 }
 
+impl EllipsoidAccumulator {
+    /// The normal equations `(ΛᵀΛ, Λᵀt, tᵀt)` of eq. 8 for these samples
+    /// in the coordinates `(x − centre) / scale` (for cross-validation:
+    /// a held-out fold's sums in the training fold's coordinates).
+    pub(crate) fn normal_system_at(
+        &self,
+        centre: &Vector3<f64>,
+        scale: f64,
+    ) -> (
+        SMatrix<f64, UNKNOWNS, UNKNOWNS>,
+        SVector<f64, UNKNOWNS>,
+        f64,
+    ) {
+        let delta = [
+            centre.x - self.origin[0],
+            centre.y - self.origin[1],
+            centre.z - self.origin[2],
+        ];
+        let mm = shift_moments(&self.m, delta, scale);
+        let mut normal = SMatrix::<f64, UNKNOWNS, UNKNOWNS>::zeros();
+        let mut rhs = SVector::<f64, UNKNOWNS>::zeros();
+        for j in 0..UNKNOWNS {
+            for k in j..UNKNOWNS {
+                let v = poly_inner(DESIGN[j], DESIGN[k], &mm);
+                normal[(j, k)] = v;
+                normal[(k, j)] = v;
+            }
+            rhs[j] = poly_inner(DESIGN[j], RHS, &mm);
+        }
+        (normal, rhs, poly_inner(RHS, RHS, &mm))
+    }
+}
+
 pub(crate) fn first_non_finite(xs: &[[f64; 3]], base: usize) -> Option<Error> {
     xs.iter().enumerate().find_map(|(i, x)| {
         x.iter()

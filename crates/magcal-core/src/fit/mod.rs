@@ -1,6 +1,7 @@
 //! Step 1: the least-squares ellipsoid (paper eq. 6–8, with the corrected
 //! design row of algorithm.md §2).
 
+pub mod cv;
 pub mod ellipsoid;
 mod kernel;
 pub mod models;

@@ -131,6 +131,8 @@ use crate::fit::ellipsoid::{EllipsoidFit, fit_columns, fit_ellipsoid};
 use crate::optimize::Termination;
 use crate::optimize::lm::{self, LeastSquares, LmOptions};
 
+pub mod observability;
+
 /// Rms radial distance, relative to the data's scale, below which a fit
 /// counts as exact: `RSS/n` is floored at `RMS_FLOOR²` in the information
 /// criteria (see the [module docs](self)).
@@ -223,6 +225,12 @@ impl EllipsoidModel {
             EllipsoidModel::Diag => (&[0, 1, 5, 6, 7, 8], "the axis-aligned ellipsoid fit"),
             EllipsoidModel::Sym => (&[0, 1, 2, 3, 4, 5, 6, 7, 8], "the ellipsoid fit"),
         }
+    }
+
+    /// Columns of the eq. 7 design the model keeps (cross-validation,
+    /// [`crate::fit::cv`]).
+    pub(crate) fn design_columns(self) -> &'static [usize] {
+        self.design().0
     }
 
     /// Basis `E_j` of the model's matrices: `T = Σ θ_j E_j`.

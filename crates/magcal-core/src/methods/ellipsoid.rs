@@ -4,7 +4,8 @@
 
 use crate::calibration::{Method, ParamValue, StepReport};
 use crate::error::Result;
-use crate::fit::models::{EllipsoidModel, fit_model};
+use crate::fit::models::EllipsoidModel;
+use crate::fit::models::observability::fit_model_observable;
 use crate::geometry::Axis;
 use crate::methods::estimator::{Estimator, Outcome, closed_form_step};
 use crate::methods::{Input, Options};
@@ -22,14 +23,15 @@ impl Estimator for EllipsoidMethod {
         opts: &Options,
     ) -> Result<Outcome> {
         let (mag, method) = (input.mag, self.0);
-        let _ = (labels, opts);
+        let _ = labels;
 
         let model = match method {
             Method::Sphere => EllipsoidModel::Sphere,
             Method::Diag => EllipsoidModel::Diag,
             _ => EllipsoidModel::Sym,
         };
-        let (fit, chosen) = (fit_model(mag, model)?, method);
+        let observed = fit_model_observable(mag, model, opts.selection.hold_threshold)?;
+        let (fit, chosen) = (observed.fit.clone(), method);
         let steps = vec![StepReport {
             parameters: vec![
                 (
@@ -50,6 +52,7 @@ impl Estimator for EllipsoidMethod {
             .map(|f| f.rcond)
             .unwrap_or(f64::NAN);
         let mut o = Outcome::new(fit.offset, fit.matrix, steps, None, None, rcond, chosen);
+        o.shape = Some(observed.parameters);
         o.warnings.push(format!(
                 "'{}' fits hard and soft iron only: the misalignment rotation is not observable from ellipsoid data alone (eq. 9) — record the three turns or log an accelerometer to get a trustworthy heading",
                 chosen.as_str()

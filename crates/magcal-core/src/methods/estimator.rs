@@ -36,6 +36,9 @@ pub(crate) struct Outcome {
     pub(crate) rcond: f64,
     pub(crate) method: Method,
     pub(crate) warnings: Vec<String>,
+    /// The shape parameters of an ellipsoid model, determined or held
+    /// ([`crate::fit::models::observability`]).
+    pub(crate) shape: Option<Vec<crate::fit::models::observability::ShapeParameter>>,
 }
 
 impl Outcome {
@@ -58,6 +61,7 @@ impl Outcome {
             rcond,
             method,
             warnings: Vec::new(),
+            shape: None,
         }
     }
 }

@@ -23,6 +23,8 @@ pub mod functional;
 pub mod mle;
 pub mod paper;
 pub mod robust;
+pub mod screening;
+pub mod selection;
 
 mod ellipsoid;
 mod estimator;
@@ -32,7 +34,6 @@ pub use pipeline::check_saturation;
 
 use crate::calibration::{AutoCandidate, AutoReport, Calibration, Method};
 use crate::error::{Error, Result};
-use crate::fit::models::{EllipsoidModel, fit_model};
 use crate::geometry::Axis;
 use estimator::{Estimator, Outcome};
 use pipeline::{calibrate_one, check_input, subset};
@@ -99,6 +100,8 @@ pub struct Options {
     /// Bootstrap runs for the uncertainty of methods without their own
     /// covariance (0: no uncertainty for them).
     pub bootstrap_runs: usize,
+    /// Model selection and observability ([`selection`]).
+    pub selection: selection::SelectionOptions,
 }
 
 /// Largest [`Options::bootstrap_runs`] accepted (each run is a full
@@ -150,6 +153,7 @@ impl Default for Options {
             normalization: paper::Normalization::PreserveVolume,
             robust: true,
             bootstrap_runs: 16,
+            selection: selection::SelectionOptions::default(),
         }
     }
 }
@@ -157,7 +161,8 @@ impl Default for Options {
 /// What `auto` runs first: an accelerometer present → [`Method::Accel`];
 /// turn labels, or a gyro from which [`detect`] can find the turns →
 /// [`Method::Mle`]; `None` when only the ellipsoid models apply (then the
-/// model is chosen by BIC among `sphere`, `diag`, `sym`).
+/// model is chosen by cross-validation among `sphere`, `diag`, `sym`,
+/// [`rank_ellipsoid_models`]).
 ///
 /// # Examples
 /// ```
@@ -294,6 +299,10 @@ pub fn calibrate(method: Method, input: &Input<'_>, opts: &Options) -> Result<Ca
     warnings.append(&mut cal.warnings);
     cal.warnings = warnings;
     cal.auto = Some(AutoReport { candidates });
+    if let Some(ms) = &mut cal.model_selection {
+        let (ranked, _) = ellipsoid_ranking(input, opts.robust);
+        ms.ranking = Some(ranked.iter().map(|m| m.as_str().to_string()).collect());
+    }
     Ok(cal)
 }
 
@@ -322,38 +331,34 @@ pub fn auto_candidates(input: &Input<'_>, opts: &Options) -> Vec<Method> {
         Some(m) => vec![m],
         None => Vec::new(),
     };
-    c.extend(rank_ellipsoid_models(input.mag, opts.robust));
+    c.extend(ellipsoid_ranking(input, opts.robust).0);
     c
 }
 
 /// The ellipsoid-model selection of `auto`: `sphere`, `diag` and `sym`
-/// ranked by the BIC of their fits ([`crate::fit::models`]) to the samples
-/// that survive the gross-spike pre-screen ([`robust::prescreen`], when
-/// `robust`); ties go to the model with fewer parameters, and a model whose
-/// fit is refused comes last.
+/// ranked by out-of-sample evidence ([`selection::rank`]: 5-fold
+/// cross-validation of the field-magnitude residual, the simplest model
+/// within one standard error of the best first; a model some fold cannot
+/// determine comes last), on the samples the screening keeps
+/// ([`screening`], when `robust`).
 pub fn rank_ellipsoid_models(mag: &[[f64; 3]], robust: bool) -> Vec<Method> {
-    let screened;
-    let xs = if robust {
-        screened = subset(mag, &robust::prescreen(mag));
-        &screened[..]
+    ellipsoid_ranking(&Input::new(mag), robust).0
+}
+
+/// [`rank_ellipsoid_models`] with the input's time stamps (blocks of
+/// [`crate::fit::cv::BLOCK_SECONDS`]) and the evidence.
+fn ellipsoid_ranking(input: &Input<'_>, robust: bool) -> (Vec<Method>, crate::fit::cv::CvReport) {
+    let mag = input.mag;
+    let keep = if robust {
+        screening::screen(mag, input.time)
+            .map(|s| s.keep)
+            .unwrap_or_else(|_| vec![true; mag.len()])
     } else {
-        mag
+        vec![true; mag.len()]
     };
-    let mut ranked: Vec<(f64, usize, Method)> = EllipsoidModel::ALL
-        .iter()
-        .enumerate()
-        .map(|(k, &model)| {
-            let bic = fit_model(xs, model).map_or(f64::INFINITY, |f| f.bic);
-            let m = match model {
-                EllipsoidModel::Sphere => Method::Sphere,
-                EllipsoidModel::Diag => Method::Diag,
-                EllipsoidModel::Sym => Method::Sym,
-            };
-            (if bic.is_nan() { f64::INFINITY } else { bic }, k, m)
-        })
-        .collect();
-    ranked.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
-    ranked.into_iter().map(|r| r.2).collect()
+    let xs = subset(mag, &keep);
+    let time = input.time.map(|t| subset(t, &keep));
+    selection::rank(&xs, time.as_deref())
 }
 
 /// One method by name: the method, its robust loop, scale, quality and

@@ -6,9 +6,8 @@ use nalgebra::{Matrix3, Vector3};
 
 use crate::calibration::{Calibration, Method};
 use crate::error::{Error, Result};
-use crate::fit::models::{EllipsoidModel, fit_model};
 use crate::geometry::Axis;
-use crate::methods::{Input, Options, assess, detect, paper, robust, run};
+use crate::methods::{Input, Options, assess, detect, paper, robust, run, screening, selection};
 
 /// Refuses components that stick at their extreme value (saturation or
 /// clipping): more than 2 % of the samples, and at least 10, exactly at
@@ -73,7 +72,8 @@ pub(crate) fn check_input(input: &Input<'_>) -> Result<()> {
         });
     }
     check_magnitude(input.mag)?;
-    check_saturation(input.mag)
+    check_saturation(input.mag)?;
+    screening::check_motion(input.mag)
 }
 
 /// Refuses samples that are all the same point, or so large that the fit's
@@ -159,30 +159,36 @@ pub(crate) fn calibrate_one(
         ));
     }
 
-    // Robust loop: gross spikes, then off-ellipsoid samples (so that they
-    // cannot spoil a method's own start), then the method's residuals.
-    let mut keep = if opts.robust {
-        robust::prescreen(mag)
+    // Screening ([`screening`]): rejection by the residual of a robust
+    // fit, isolated samples only unless a coherent group fails its joint
+    // test; then, for labelled turns, samples off their turn's plane (so
+    // that they cannot spoil a method's own start).
+    let mut screened = if opts.robust {
+        screening::screen(mag, input.time).ok()
     } else {
-        vec![true; mag.len()]
+        None
     };
-    if opts.robust {
+    let mut keep = match &screened {
+        Some(s) => s.keep.clone(),
+        None => vec![true; mag.len()],
+    };
+    let protected = match &screened {
+        Some(s) => s.protected.clone(),
+        None => vec![false; mag.len()],
+    };
+    if opts.robust
+        && let Some(l) = labels.as_deref()
+    {
         for _ in 0..robust::MAX_ROUNDS {
             let sub = subset(mag, &keep);
-            // Spikes can spoil even the ellipsoid's definiteness: fall back
-            // to the sphere, which always fits, to find them.
-            let start = crate::fit::fit_ellipsoid(&sub)
-                .and_then(|f| crate::linalg::cholesky_upper(&f.s).map(|u| (f.offset, u, true)))
-                .or_else(|_| {
-                    fit_model(&sub, EllipsoidModel::Sphere).map(|m| (m.offset, m.matrix, false))
-                });
-            let Ok((offset, u, is_ellipsoid)) = start else {
+            let Ok((offset, u)) = crate::fit::fit_ellipsoid(&sub)
+                .and_then(|f| crate::linalg::cholesky_upper(&f.s).map(|u| (f.offset, u)))
+            else {
                 break;
             };
-            let mut new_keep = robust::residual_outliers(mag, None, &offset, &u, &keep);
-            if is_ellipsoid && let Some(l) = labels.as_deref() {
-                robust::plane_outliers(mag, l, &offset, &u, &keep, &mut new_keep);
-            }
+            let mut new_keep = keep.clone();
+            robust::plane_outliers(mag, l, &offset, &u, &keep, &mut new_keep);
+            screening::restore_coherent(mag, &keep, &protected, &mut new_keep);
             if new_keep == keep {
                 break;
             }
@@ -213,7 +219,9 @@ pub(crate) fn calibrate_one(
         } else {
             None
         };
-        let new_keep = robust::residual_outliers(mag, use_labels, &out.offset, &out.t_unit, &keep);
+        let mut new_keep =
+            robust::residual_outliers(mag, use_labels, &out.offset, &out.t_unit, &keep);
+        screening::restore_coherent(mag, &keep, &protected, &mut new_keep);
         if new_keep == keep {
             break;
         }
@@ -334,6 +342,59 @@ pub(crate) fn calibrate_one(
             robust::OUTLIER_THRESHOLD
         ));
     }
+    let screening_report = match &mut screened {
+        Some(s) => s.finish(&keep, input.time),
+        None => screening::ScreeningReport::disabled(),
+    };
+    if screening_report.loud {
+        let listed: Vec<String> = screening_report
+            .ranges
+            .iter()
+            .take(8)
+            .map(|r| match (r.t_first, r.t_last) {
+                (Some(a), Some(b)) => {
+                    format!("{}-{} ({a:.1}-{b:.1} s, {})", r.first, r.last, r.kind)
+                }
+                _ => format!("{}-{} ({})", r.first, r.last, r.kind),
+            })
+            .collect();
+        cal.warnings.push(format!(
+            "SCREENING REJECTED {:.1} % OF THE SAMPLES (more than {:.0} %): {}{} — the fit disagrees with a systematic part of the recording (another magnetic environment, saturation, a wrong model); look at those samples before trusting the calibration, or rerun with --no-robust to compare",
+            100.0 * screening_report.fraction,
+            100.0 * screening::WARN_FRACTION,
+            listed.join(", "),
+            if screening_report.ranges.len() > 8 { ", ..." } else { "" }
+        ));
+    }
+    for g in screening_report
+        .groups
+        .iter()
+        .filter(|g| g.decision == "second_environment")
+    {
+        let d = g.offset_shift.unwrap_or([0.0; 3]);
+        cal.warnings.push(format!(
+            "samples {}-{} look like a second magnetic environment (their own offset differs by ({:.3e}, {:.3e}, {:.3e}), {:.0} sigma): left out of the fit",
+            g.first,
+            g.last,
+            d[0],
+            d[1],
+            d[2],
+            g.offset_shift_sigma.unwrap_or(f64::NAN)
+        ));
+    }
+    let kept_time = input.time.map(|t| subset(t, &keep));
+    let (ms, ms_warnings) = selection::report(
+        out.method,
+        &kept_mag,
+        kept_time.as_deref(),
+        &out.offset,
+        &out.t_unit,
+        out.shape.take(),
+        &opts.selection,
+    );
+    cal.warnings.extend(ms_warnings);
+    cal.screening = Some(screening_report);
+    cal.model_selection = Some(ms);
     cal.quality = Some(quality);
     cal.uncertainty = uncertainty;
     Ok(cal)

@@ -1,14 +1,16 @@
 //! Robust fitting shared by every method: a few percent of spikes must not
 //! move the result.
 //!
-//! Two stages, both documented thresholds:
+//! The pipeline's stages, all with documented thresholds:
 //!
-//! 1. **Pre-screen** ([`prescreen`]): distances from the coordinate-wise
-//!    median; a sample farther than [`PRESCREEN_THRESHOLD`] robust standard
-//!    deviations (1.4826 · MAD) from the median distance is a gross spike.
-//! 2. **Ellipsoid and plane pre-pass**: the same residual rejection
-//!    against the plain ellipsoid fit and, for labelled turns, against
-//!    each turn's least-squares plane in the ellipsoid's sphere space
+//! 1. **Screening** ([`crate::methods::screening`]): rejection by the
+//!    residual of a robust (IRLS) ellipsoid fit, isolated samples only
+//!    unless a coherent group fails its joint test. (The old pre-screen,
+//!    [`prescreen`] — distance from the coordinate-wise median — is kept
+//!    for callers but no longer used by the pipeline: on a recording that
+//!    covers one hemisphere briefly it deletes exactly those samples.)
+//! 2. **Plane pre-pass**: for labelled turns, the samples off each turn's
+//!    least-squares plane in the ellipsoid's sphere space
 //!    ([`plane_outliers`]), repeated until stable — so that spikes cannot
 //!    spoil a method's own start (the paper's range form, for one, is
 //!    ruined by a single sample off its turn's plane).
