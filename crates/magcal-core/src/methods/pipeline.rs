@@ -163,7 +163,7 @@ pub(crate) fn calibrate_one(
     // fit, isolated samples only unless a coherent group fails its joint
     // test; then, for labelled turns, samples off their turn's plane (so
     // that they cannot spoil a method's own start).
-    let mut screened = if opts.robust {
+    let screened = if opts.robust {
         screening::screen(mag, input.time).ok()
     } else {
         None
@@ -342,7 +342,7 @@ pub(crate) fn calibrate_one(
             robust::OUTLIER_THRESHOLD
         ));
     }
-    let screening_report = match &mut screened {
+    let screening_report = match &screened {
         Some(s) => s.finish(&keep, input.time),
         None => screening::ScreeningReport::disabled(),
     };

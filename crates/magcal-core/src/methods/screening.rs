@@ -247,11 +247,11 @@ fn weighted_fit(mag: &[[f64; 3]], w: &[f64], sphere: bool) -> Result<Fit> {
         }
         let v = (Vector3::from(*x) - centre) / scale;
         let (row, t) = design_row([v.x, v.y, v.z]);
-        for a in 0..k {
-            let ra = row[cols[a]] * wi;
+        for (a, &ca) in cols.iter().enumerate() {
+            let ra = row[ca] * wi;
             rhs[a] += ra * t;
-            for b in a..k {
-                normal[(a, b)] += ra * row[cols[b]];
+            for (b, &cb) in cols.iter().enumerate().skip(a) {
+                normal[(a, b)] += ra * row[cb];
             }
         }
     }
@@ -361,8 +361,7 @@ pub fn robust_fit(mag: &[[f64; 3]]) -> Result<(Fit, f64, bool)> {
     Ok((fit, sigma, sphere))
 }
 
-/// Median sample-to-sample step `|x_{i+1} − x_i|` of `idx`'s samples
-/// (consecutive in the input).
+/// Median sample-to-sample step `|x_{i+1} − x_i|` over `first..=last`.
 fn median_step(mag: &[[f64; 3]], first: usize, last: usize) -> f64 {
     let steps: Vec<f64> = (first..last)
         .map(|i| (Vector3::from(mag[i + 1]) - Vector3::from(mag[i])).norm())
@@ -473,7 +472,7 @@ pub fn screen(mag: &[[f64; 3]], time: Option<&[f64]>) -> Result<Screening> {
         // Joint fit: the unflagged samples and the group.
         let w: Vec<f64> = (0..n)
             .map(|i| {
-                if !flag[i] || (a..=b).contains(&i) && flag[i] {
+                if !flag[i] || (a..=b).contains(&i) {
                     1.0
                 } else {
                     0.0
@@ -592,7 +591,7 @@ pub fn restore_coherent(
 impl Screening {
     /// Fills in the report for the final `keep` set (after the method's
     /// rounds): counts, fraction, ranges.
-    pub fn finish(&mut self, keep: &[bool], time: Option<&[f64]>) -> ScreeningReport {
+    pub fn finish(&self, keep: &[bool], time: Option<&[f64]>) -> ScreeningReport {
         let n = keep.len();
         let rejected = keep.iter().filter(|k| !**k).count();
         let mut report = self.report.clone();
@@ -669,11 +668,14 @@ pub fn check_motion(mag: &[[f64; 3]]) -> Result<()> {
         median(&mag.iter().map(|x| x[1]).collect::<Vec<_>>()),
         median(&mag.iter().map(|x| x[2]).collect::<Vec<_>>()),
     );
-    let mut second = 0.0;
-    for i in 1..n - 1 {
-        let d = Vector3::from(mag[i + 1]) - Vector3::from(mag[i]) * 2.0 + Vector3::from(mag[i - 1]);
-        second += d.x.abs().max(d.y.abs()).max(d.z.abs());
-    }
+    let second: f64 = mag
+        .windows(3)
+        .map(|w| {
+            let d = Vector3::from(w[2]) - Vector3::from(w[1]) * 2.0 + Vector3::from(w[0]);
+            d.x.abs().max(d.y.abs()).max(d.z.abs())
+        })
+        .sum();
+
     let noise = second / (n - 2) as f64 / (0.798 * 6f64.sqrt());
     if spread < STILL_SPREAD_RATIO * med.norm() && spread < STILL_NOISE_RATIO * noise {
         return Err(Error::DataCondition(format!(

@@ -13,7 +13,10 @@
 //! the mean of the determined diagonal entries, an off-diagonal one at 0;
 //! the fit is refined again over the others (the same Levenberg–Marquardt
 //! with those parameters fixed), and the check repeats until no
-//! parameter is above the threshold (at most [`MAX_HOLD_ROUNDS`]).
+//! parameter is above the threshold (at most [`MAX_HOLD_ROUNDS`]). One
+//! parameter is held per round, the worst first: correlated parameters
+//! (a vertical scale and the vertical offset, say) share a large marginal
+//! σ that shrinks for the others once one of them is held.
 //!
 //! With samples all round the sphere every σ is of order
 //! `noise / √n` (1e-5 at 3000 samples and 1e-3 noise) and nothing is held;
@@ -34,7 +37,7 @@ use crate::optimize::lm::{self, LeastSquares};
 pub const HOLD_THRESHOLD: f64 = 0.02;
 
 /// Hold–refit rounds at most.
-pub const MAX_HOLD_ROUNDS: usize = 4;
+pub const MAX_HOLD_ROUNDS: usize = 6;
 
 /// One shape parameter of a fitted model and whether the data determined
 /// it.
@@ -179,8 +182,7 @@ fn cr_sigmas<const N: usize>(
     let mut out = vec![None; N];
     for (i, &j) in cols.iter().enumerate() {
         let mut var = 0.0;
-        for k in 0..cols.len() {
-            let l = eig.eigenvalues[k];
+        for (k, &l) in eig.eigenvalues.iter().enumerate() {
             let vk = eig.eigenvectors[(i, k)];
             var += if l > 1e-14 * lmax {
                 vk * vk / l
@@ -250,11 +252,23 @@ fn observe<const N: usize>(
             }
         }
         // The sphere's one scale is never held: it is the field strength.
+        // One at a time, the worst first: the σ of correlated parameters
+        // shrink once one of them is held.
         let new: Vec<usize> = if model == EllipsoidModel::Sphere {
             Vec::new()
         } else {
             (3..N)
-                .filter(|&j| free[j] && sigma[j].is_some_and(|s| !(s <= threshold)))
+                .filter(|&j| free[j] && sigma[j].is_some_and(|s| s.is_nan() || s > threshold))
+                .max_by(|&a, &b| {
+                    let key = |j: usize| {
+                        sigma[j].map_or(
+                            f64::INFINITY,
+                            |s| if s.is_nan() { f64::INFINITY } else { s },
+                        )
+                    };
+                    key(a).total_cmp(&key(b))
+                })
+                .into_iter()
                 .collect()
         };
         if new.is_empty() || rounds >= MAX_HOLD_ROUNDS {
