@@ -91,6 +91,10 @@ fn simulated(seed: u64, swap: bool, spikes: bool, labels: bool, imu: bool) -> Da
 fn essence(mut c: Calibration) -> Calibration {
     c.warnings.clear();
     c.auto = None;
+    // `auto`'s ranking of the ellipsoid models is part of its report.
+    if let Some(ms) = &mut c.model_selection {
+        ms.ranking = None;
+    }
     c
 }
 
