@@ -223,22 +223,22 @@ pub fn cross_validate(samples: &[[f64; 3]], time: Option<&[f64]>) -> CvReport {
             let cols = model.design_columns();
             let mut fold_rms = Vec::with_capacity(FOLDS);
             let (mut ss, mut count, mut ok) = (0.0, 0usize, true);
-            for k in 0..FOLDS {
+            for (k, test) in acc.iter().enumerate() {
                 let mut train = EllipsoidAccumulator::new();
                 for (j, a) in acc.iter().enumerate() {
                     if j != k {
                         train.merge(a);
                     }
                 }
-                if acc[k].is_empty() {
+                if test.is_empty() {
                     fold_rms.push(None);
                     continue;
                 }
-                match fold_score(&train, &[&acc[k]], cols) {
+                match fold_score(&train, &[test], cols) {
                     Some(v) => {
                         ss += v[0];
-                        count += acc[k].len();
-                        fold_rms.push(Some((v[0] / acc[k].len() as f64).sqrt()));
+                        count += test.len();
+                        fold_rms.push(Some((v[0] / test.len() as f64).sqrt()));
                     }
                     None => {
                         ok = false;

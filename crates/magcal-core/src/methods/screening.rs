@@ -575,9 +575,9 @@ pub fn restore_coherent(
         .collect();
     let step = median_step(mag, 0, mag.len().saturating_sub(1)).max(f64::MIN_POSITIVE);
     for (a, b, _) in coherent_runs(mag, &newly, step) {
-        for i in a..=b {
-            if newly[i] {
-                proposed[i] = true;
+        for (p, n) in proposed[a..=b].iter_mut().zip(&newly[a..=b]) {
+            if *n {
+                *p = true;
             }
         }
     }
