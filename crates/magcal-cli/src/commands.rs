@@ -387,6 +387,7 @@ fn calibrate_file(path: &Path, args: &CalibrateArgs, truth: Option<&Truth>) -> R
     opts.paper.form = args.functional.form();
     opts.prediction.turn_tilt_deg = args.turn_tilt;
     opts.prior.prior = crate::prior_cli::prior_for(args, path, flight.as_deref())?;
+    opts.robust = !args.no_robust;
     let mut cal = core_calibrate(args.method.method(), &samples.input(), &opts)
         .with_context(|| format!("cannot calibrate {}", path.display()))?;
     crate::conventions_cli::finish(&mut cal, &prepared);

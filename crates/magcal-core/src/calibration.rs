@@ -225,6 +225,12 @@ pub struct Calibration {
     /// The prior of a MAP refinement and its pull per parameter group
     /// (`None` without a prior).
     pub prior: Option<crate::methods::prior::PriorReport>,
+    /// What the outlier screening rejected and where
+    /// ([`crate::methods::screening`]).
+    pub screening: Option<crate::methods::screening::ScreeningReport>,
+    /// Out-of-sample evidence for the model and which parameters the data
+    /// determined ([`crate::methods::selection`]).
+    pub model_selection: Option<crate::methods::selection::ModelSelection>,
 }
 
 impl Calibration {
@@ -245,6 +251,8 @@ impl Calibration {
             heading_error: None,
             wobble: None,
             prior: None,
+            screening: None,
+            model_selection: None,
         }
     }
 

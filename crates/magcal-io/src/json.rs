@@ -119,6 +119,16 @@ pub struct CalibrationDoc {
     /// order (`magcal_core::codes`; `docs/errors.md` lists the codes).
     #[serde(default)]
     pub warning_details: Vec<crate::codes::WarningDoc>,
+    /// What the outlier screening rejected and where (fraction, index and
+    /// time ranges, coherent groups and their joint test); absent in
+    /// documents that predate it.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub screening: Option<magcal_core::methods::screening::ScreeningReport>,
+    /// Cross-validation scores of the ellipsoid models, the parameters
+    /// the data determined and those held (with their Cramér–Rao σ), and
+    /// a heading method's assumption check.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub model_selection: Option<magcal_core::methods::selection::ModelSelection>,
 }
 
 /// A log condensed into block means (`magcal_core::reduce`).
@@ -374,6 +384,8 @@ impl CalibrationDoc {
             wobble: cal.wobble.clone(),
             prior: cal.prior.clone(),
             warning_details: crate::codes::warning_docs(&cal.warnings),
+            screening: cal.screening.clone(),
+            model_selection: cal.model_selection.clone(),
         }
     }
 
@@ -399,6 +411,8 @@ impl CalibrationDoc {
         cal.heading_error = self.heading_error.clone();
         cal.wobble = self.wobble.clone();
         cal.prior = self.prior.clone();
+        cal.screening = self.screening.clone();
+        cal.model_selection = self.model_selection.clone();
         Ok(cal)
     }
 

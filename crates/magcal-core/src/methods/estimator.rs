@@ -41,6 +41,9 @@ pub(crate) struct Outcome {
     pub(crate) conventions: Option<crate::conventions::ConventionsReport>,
     /// The per-turn wobble (`mle` only).
     pub(crate) wobble: Option<crate::methods::mle::Wobble>,
+    /// The shape parameters of an ellipsoid model, determined or held
+    /// ([`crate::fit::models::observability`]).
+    pub(crate) shape: Option<Vec<crate::fit::models::observability::ShapeParameter>>,
 }
 
 impl Outcome {
@@ -65,6 +68,7 @@ impl Outcome {
             warnings: Vec::new(),
             conventions: None,
             wobble: None,
+            shape: None,
         }
     }
 }
