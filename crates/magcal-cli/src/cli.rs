@@ -230,6 +230,24 @@ pub struct CalibrateArgs {
     /// alignment, the turn labels).
     #[arg(long, value_name = "accel.json")]
     pub accel_cal: Option<PathBuf>,
+
+    /// The unit of a CSV's gyro columns gx, gy, gz: rad/s or deg/s. Without
+    /// it the unit is measured from the data (the rotation the
+    /// magnetometer sees, which needs the time column t), or undetermined
+    /// and the gyro's rate not used. A unit the data contradict is refused
+    /// (exit 1). A log.bin and flight logs hold rad/s.
+    #[arg(long, value_enum, value_name = "UNIT")]
+    pub gyro_unit: Option<GyroUnitArg>,
+}
+
+impl GyroUnitArg {
+    /// The core's unit.
+    pub fn unit(self) -> magcal_core::methods::gyro::GyroUnit {
+        match self {
+            GyroUnitArg::RadPerS => magcal_core::methods::gyro::GyroUnit::RadPerS,
+            GyroUnitArg::DegPerS => magcal_core::methods::gyro::GyroUnit::DegPerS,
+        }
+    }
 }
 
 /// Which sensor `magcal calibrate` calibrates.

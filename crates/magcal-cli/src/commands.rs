@@ -319,6 +319,27 @@ fn load(path: &Path, compass: Option<usize>) -> Result<Loaded> {
     })
 }
 
+/// The gyro's declared unit: `--gyro-unit`, else the format's (a log.bin
+/// and flight logs hold rad/s), else none (measured from the data).
+fn gyro_options(
+    arg: Option<crate::cli::GyroUnitArg>,
+    kind: magcal_core::methods::channels::InputKind,
+) -> magcal_core::methods::gyro::GyroOptions {
+    use magcal_core::methods::channels::InputKind;
+    use magcal_core::methods::gyro::{GyroOptions, GyroUnit};
+    match (arg, kind) {
+        (Some(u), _) => GyroOptions {
+            unit: Some(u.unit()),
+            declared_by: Some("--gyro-unit".into()),
+        },
+        (None, InputKind::LogBin | InputKind::FlightLog) => GyroOptions {
+            unit: Some(GyroUnit::RadPerS),
+            declared_by: Some(format!("{} format", kind.name())),
+        },
+        (None, _) => GyroOptions::default(),
+    }
+}
+
 /// One input's calibration: the report text and the JSON document.
 struct Outcome {
     text: String,
@@ -340,6 +361,7 @@ fn calibrate_file(path: &Path, args: &CalibrateArgs, truth: Option<&Truth>) -> R
 
     let mut opts = Options::default();
     opts.paper.form = args.functional.form();
+    opts.gyro = gyro_options(args.gyro_unit, samples.kind);
     let mut cal = core_calibrate(args.method.method(), &samples.input(), &opts)
         .with_context(|| format!("cannot calibrate {}", path.display()))?;
     let reduction = reduction.map(|(doc, warning)| {

@@ -174,6 +174,28 @@ pub fn render(cal: &Calibration, ctx: &Context) -> String {
     if !ctx.ignored_columns.is_empty() {
         let _ = writeln!(out, "ignored columns: {}", ctx.ignored_columns.join(", "));
     }
+    if let Some(g) = &cal.gyro {
+        let _ = write!(
+            out,
+            "gyro: {} ({})",
+            g.unit.as_deref().unwrap_or("unit undetermined"),
+            g.how
+        );
+        if let (Some(s), Some(e)) = (g.scale, g.scale_sigma) {
+            let _ = write!(out, ", measured {s:.5} ± {e:.5} rad/s per unit");
+        }
+        if let Some(a) = &g.axes {
+            let _ = write!(
+                out,
+                ", axes {} {} {} of the {}",
+                a[0],
+                a[1],
+                a[2],
+                g.reference.as_deref().unwrap_or("reference")
+            );
+        }
+        out.push('\n');
+    }
     out.push('\n');
 
     let o = &cal.offset;

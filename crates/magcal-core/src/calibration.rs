@@ -211,6 +211,8 @@ pub struct Calibration {
     pub uncertainty: Option<crate::quality::Uncertainty>,
     /// How `auto` chose the method (`None` for a method asked by name).
     pub auto: Option<AutoReport>,
+    /// What the gyro check found (unit, frame; `None` without a gyro).
+    pub gyro: Option<crate::methods::gyro::GyroReport>,
 }
 
 impl Calibration {
@@ -226,6 +228,7 @@ impl Calibration {
             quality: None,
             uncertainty: None,
             auto: None,
+            gyro: None,
         }
     }
 

@@ -492,6 +492,26 @@ impl Simulation {
     pub fn is_empty(&self) -> bool {
         self.mag.is_empty()
     }
+
+    /// The gyro mounted in another frame and reporting another unit:
+    /// every reading becomes `frame · ω / unit` (`frame` maps the body axes
+    /// to the gyro's; `unit` is one gyro unit in rad/s, e.g. π/180 for a
+    /// gyro in deg/s).
+    ///
+    /// # Examples
+    /// ```
+    /// use magcal_core::simulate::{SimConfig, simulate};
+    /// let sim = simulate(&SimConfig::paper_protocol(1)).unwrap();
+    /// let deg = sim.clone().with_gyro_frame(&nalgebra::Matrix3::identity(), 1f64.to_radians());
+    /// assert!((deg.gyro[5][2] - sim.gyro[5][2].to_degrees()).abs() < 1e-9);
+    /// ```
+    pub fn with_gyro_frame(mut self, frame: &Matrix3<f64>, unit: f64) -> Self {
+        for g in &mut self.gyro {
+            let w = frame * Vector3::from(*g) / unit;
+            *g = [w.x, w.y, w.z];
+        }
+        self
+    }
 }
 
 /// The ground truth of a [`Simulation`].

@@ -28,6 +28,7 @@ impl Data {
             accel: self.accel.as_deref(),
             gyro: self.gyro.as_deref(),
             time: None,
+            ..Input::default()
         }
     }
 }

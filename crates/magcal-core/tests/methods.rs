@@ -372,9 +372,18 @@ fn degenerate_data_are_refused_with_typed_errors() {
     assert!(matches!(e, Error::AxesInconsistent { .. }), "{e}");
     assert!(e.to_string().contains("mislabelled"), "{e}");
     // A device that is never static: the gyro always reads 5 rad/s.
+    // Its unit declared: without time stamps it would be undetermined and
+    // its rate not tested.
     let spinning: Vec<[f64; 3]> = s.gyro.iter().map(|_| [3.0, 4.0, 0.0]).collect();
     let input = Input::new(&s.mag).with_accel(&s.accel).with_gyro(&spinning);
-    let e = calibrate(Method::Accel, &input, &opts).unwrap_err();
+    let declared = Options {
+        gyro: magcal_core::methods::gyro::GyroOptions {
+            unit: Some(magcal_core::methods::gyro::GyroUnit::RadPerS),
+            declared_by: None,
+        },
+        ..opts.clone()
+    };
+    let e = calibrate(Method::Accel, &input, &declared).unwrap_err();
     assert!(matches!(e, Error::NotStatic { got: 0, .. }), "{e}");
     assert!(e.to_string().contains("hold the device still"), "{e}");
     // Mismatched channel lengths.

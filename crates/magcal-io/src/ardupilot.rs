@@ -685,7 +685,10 @@ pub fn read(data: &[u8], opts: &ReadOptions) -> Result<FlightLog, ArduPilotError
         .collect();
     // (A log's IMU is in time order; a damaged one need not be.)
     imu.sort_by_key(|r| r.t_us);
-    let mut s = Samples::default();
+    let mut s = Samples {
+        kind: magcal_core::methods::channels::InputKind::FlightLog,
+        ..Samples::default()
+    };
     let mut accel = Vec::new();
     let mut gyro = Vec::new();
     let mut time = Vec::new();

@@ -181,6 +181,9 @@ pub struct Samples {
     pub lines: Vec<u64>,
     /// Header names that were not used, as written in the file.
     pub ignored_columns: Vec<String>,
+    /// The kind of input (messages name a CSV's lines, a log.bin's
+    /// records).
+    pub kind: magcal_core::methods::channels::InputKind,
 }
 
 impl Samples {
@@ -201,6 +204,10 @@ impl Samples {
         input.accel = self.accel.as_deref();
         input.gyro = self.gyro.as_deref();
         input.time = self.time.as_deref();
+        input.origin = magcal_core::methods::channels::Origin {
+            kind: self.kind,
+            positions: (self.lines.len() == self.mag.len()).then_some(&self.lines[..]),
+        };
         input
     }
 }
@@ -436,6 +443,7 @@ fn parse(bytes: &[u8], require_mag: bool) -> Result<Samples, InputError> {
         time: time_col.map(|_| Vec::new()),
         turns: turn_col.map(|_| Vec::new()),
         ignored_columns: ignored,
+        kind: magcal_core::methods::channels::InputKind::Csv,
         ..Samples::default()
     };
 

@@ -76,6 +76,12 @@ pub struct CalibrationDoc {
     /// correction was undone; absent for other inputs.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub flight_log: Option<crate::flight::FlightLogDoc>,
+    /// What the gyro check found: the unit (declared, measured or
+    /// undetermined), the measured scale and its σ, the rotation to the
+    /// magnetometer and the agreement with the accelerometer or the turn
+    /// axes (`docs/cli.md`); absent without a gyro.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub gyro: Option<magcal_core::methods::gyro::GyroReport>,
 }
 
 /// A log condensed into block means (`magcal_core::reduce`).
@@ -322,6 +328,7 @@ impl CalibrationDoc {
             source: None,
             reduction: None,
             flight_log: None,
+            gyro: cal.gyro.clone(),
         }
     }
 
@@ -342,6 +349,7 @@ impl CalibrationDoc {
         cal.quality = self.quality.clone();
         cal.uncertainty = self.uncertainty.clone();
         cal.auto = self.auto.clone();
+        cal.gyro = self.gyro.clone();
         Ok(cal)
     }
 

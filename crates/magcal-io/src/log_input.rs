@@ -140,6 +140,7 @@ pub fn read_reduced<R: Read>(input: R, max_blocks: usize) -> Result<LogSamples, 
         gyro: r.gyro,
         time: Some(r.time),
         lines: r.first,
+        kind: magcal_core::methods::channels::InputKind::LogBin,
         ..Samples::default()
     };
     if s.accel.is_some() || s.gyro.is_some() {

@@ -503,7 +503,10 @@ pub fn read_parsed(
         (combined, "sensor_combined (body frame)")
     };
 
-    let mut s = Samples::default();
+    let mut s = Samples {
+        kind: magcal_core::methods::channels::InputKind::FlightLog,
+        ..Samples::default()
+    };
     let (mut accel, mut gyro, mut time) = (Vec::new(), Vec::new(), Vec::new());
     let mut dropped = 0usize;
     for i in 0..ts.len() {

@@ -50,9 +50,12 @@ pub struct AccelOptions {
     /// A sample is near-static when `| |a| − g | ≤ accel_tolerance · g`,
     /// `g` the median `|a|` (so any accelerometer unit works).
     pub accel_tolerance: f64,
-    /// … and, with a gyro, when its rate is at most this, in the gyro's
-    /// units (rad/s by default). Slow turning is fine: what spoils the
-    /// invariant is linear acceleration, which the `|a|` test catches.
+    /// … and, with a gyro, when its rate is at most this, rad/s (the
+    /// pipeline converts the gyro to rad/s first, [`crate::methods::gyro`];
+    /// with its unit undetermined the rate is not tested). Slow turning is
+    /// fine: what spoils the invariant is linear acceleration, which the
+    /// `|a|` test catches; the rate test bounds the effects of a time skew
+    /// between the sensors and of a lever arm, which grow with the rate.
     pub max_gyro_rate: f64,
     /// Jointly refine x0 and U with the rotation (both residual kinds).
     pub joint: bool,
@@ -104,10 +107,11 @@ pub struct AccelResult {
     pub step1: Step1,
 }
 
-/// Indices of near-static samples and their gravity directions.
+/// Indices of near-static samples and their gravity directions (a
+/// sample whose accelerometer or gyro is not finite is not one).
 ///
 /// # Errors
-/// [`Error::LengthMismatch`], [`Error::NonFiniteSample`].
+/// [`Error::LengthMismatch`].
 pub fn static_samples(
     accel: &[[f64; 3]],
     gyro: Option<&[[f64; 3]]>,
@@ -122,18 +126,15 @@ pub fn static_samples(
             samples: accel.len(),
         });
     }
-    let mut norms = Vec::with_capacity(accel.len());
-    for (i, a) in accel.iter().enumerate() {
-        if let Some(&value) = a.iter().find(|v| !v.is_finite()) {
-            return Err(Error::NonFiniteSample { index: i, value });
-        }
-        norms.push(Vector3::from(*a).norm());
-    }
-    let g = median(&norms);
+    // A non-finite reading is not a near-static sample (the caller warns
+    // about it); the others decide.
+    let norms: Vec<f64> = accel.iter().map(|a| Vector3::from(*a).norm()).collect();
+    let finite: Vec<f64> = norms.iter().copied().filter(|v| v.is_finite()).collect();
+    let g = median(&finite);
     let mut idx = Vec::with_capacity(accel.len());
     let mut dirs = Vec::with_capacity(accel.len());
     for (i, a) in accel.iter().enumerate() {
-        if !(g > 0.0) || (norms[i] - g).abs() > opts.accel_tolerance * g {
+        if !(g > 0.0) || !((norms[i] - g).abs() <= opts.accel_tolerance * g) {
             continue;
         }
         if let Some(gy) = gyro {

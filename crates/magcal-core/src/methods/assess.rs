@@ -121,14 +121,15 @@ pub fn quality(q: &QualityInput<'_>) -> Quality {
             let m = vert.iter().sum::<f64>() / vert.len() as f64;
             let j = vert.iter().map(|x| (x - m).powi(2)).sum::<f64>() / vert.len() as f64;
             let tilt_deg = q.accel.map(|a| {
-                let s: f64 = idx
+                let t: Vec<f64> = idx
                     .iter()
                     .map(|&i| {
                         let d = -Vector3::from(a[i]).normalize();
                         d[k].abs().clamp(-1.0, 1.0).acos().to_degrees()
                     })
-                    .sum();
-                s / idx.len() as f64
+                    .filter(|v| v.is_finite())
+                    .collect();
+                t.iter().sum::<f64>() / t.len() as f64
             });
             turns.push(TurnQuality {
                 axis,
@@ -150,6 +151,7 @@ pub fn quality(q: &QualityInput<'_>) -> Quality {
                 .iter()
                 .zip(a)
                 .map(|(y, s)| y.dot(&(-Vector3::from(*s).normalize())) / y.norm())
+                .filter(|v| v.is_finite())
                 .collect();
             Some(median(&dots).clamp(-1.0, 1.0).asin().to_degrees())
         } else if !per_turn.is_empty() {

@@ -100,9 +100,17 @@ pub fn detect_turns(
             })
             .collect(),
         (None, Some(g)) => {
-            let mut rates: Vec<f64> = g.iter().map(|w| Vector3::from(*w).norm()).collect();
+            // Non-finite readings take no part (nor a label).
+            let mut rates: Vec<f64> = g
+                .iter()
+                .map(|w| Vector3::from(*w).norm())
+                .filter(|r| r.is_finite())
+                .collect();
             rates.sort_by(f64::total_cmp);
-            let p90 = rates[(rates.len() * 9) / 10];
+            let p90 = rates
+                .get((rates.len() * 9) / 10)
+                .copied()
+                .unwrap_or(f64::NAN);
             g.iter()
                 .map(|s| {
                     let w = Vector3::from(*s);

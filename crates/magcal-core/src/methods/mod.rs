@@ -17,9 +17,11 @@
 pub mod accel;
 pub mod assess;
 pub mod baseline;
+pub mod channels;
 pub mod detect;
 pub mod full;
 pub mod functional;
+pub mod gyro;
 pub mod mle;
 pub mod paper;
 pub mod robust;
@@ -47,11 +49,15 @@ pub struct Input<'a> {
     pub turns: Option<&'a [Option<Axis>]>,
     /// Accelerometer per sample (any unit; direction is what counts).
     pub accel: Option<&'a [[f64; 3]]>,
-    /// Gyroscope per sample (rad/s unless [`accel::AccelOptions`] says
-    /// otherwise).
+    /// Gyroscope per sample, in rad/s or deg/s: [`calibrate`] settles
+    /// the unit ([`gyro`], [`Options::gyro`]) and converts it to rad/s
+    /// before any method sees it.
     pub gyro: Option<&'a [[f64; 3]]>,
     /// Time stamps, seconds.
     pub time: Option<&'a [f64]>,
+    /// Where the samples came from, for messages in the input's own terms
+    /// ([`channels::Origin`]; default: arrays, 0-based indices).
+    pub origin: channels::Origin<'a>,
 }
 
 impl<'a> Input<'a> {
@@ -80,6 +86,12 @@ impl<'a> Input<'a> {
         self.gyro = Some(gyro);
         self
     }
+
+    /// Adds time stamps (seconds).
+    pub fn with_time(mut self, time: &'a [f64]) -> Self {
+        self.time = Some(time);
+        self
+    }
 }
 
 /// Options of every method.
@@ -99,6 +111,8 @@ pub struct Options {
     /// Bootstrap runs for the uncertainty of methods without their own
     /// covariance (0: no uncertainty for them).
     pub bootstrap_runs: usize,
+    /// The gyro's unit, declared or measured ([`gyro`]).
+    pub gyro: gyro::GyroOptions,
 }
 
 /// Largest [`Options::bootstrap_runs`] accepted (each run is a full
@@ -150,6 +164,7 @@ impl Default for Options {
             normalization: paper::Normalization::PreserveVolume,
             robust: true,
             bootstrap_runs: 16,
+            gyro: gyro::GyroOptions::default(),
         }
     }
 }
@@ -240,6 +255,38 @@ fn run(
 pub fn calibrate(method: Method, input: &Input<'_>, opts: &Options) -> Result<Calibration> {
     opts.validate()?;
     check_input(input)?;
+    // The optional channels' holes, then the gyro's unit: the methods see
+    // the gyro in rad/s (or, undetermined, without its rate test).
+    let mut warnings = channels::nonfinite_warnings(input);
+    let mut prep = gyro::prepare(input.mag, input.gyro, input.time, &opts.gyro)?;
+    let mut run_opts = None;
+    let converted = prep.as_ref().and_then(|p| p.rad_s.clone());
+    if let Some(p) = &mut prep {
+        warnings.append(&mut p.warnings);
+        if converted.is_none() {
+            let mut o = opts.clone();
+            o.accel.max_gyro_rate = f64::INFINITY;
+            run_opts = Some(o);
+        }
+    }
+    let run_input = Input {
+        gyro: converted.as_deref().or(input.gyro),
+        ..*input
+    };
+    let mut cal = calibrate_auto(method, &run_input, run_opts.as_ref().unwrap_or(opts))?;
+    if let Some(mut p) = prep {
+        if let Some(w) = gyro::compare(&mut p, &cal, input.mag) {
+            warnings.push(w);
+        }
+        cal.gyro = Some(p.report);
+    }
+    warnings.append(&mut cal.warnings);
+    cal.warnings = warnings;
+    Ok(cal)
+}
+
+/// [`calibrate`] on the checked input, the gyro in rad/s.
+fn calibrate_auto(method: Method, input: &Input<'_>, opts: &Options) -> Result<Calibration> {
     if method != Method::Auto {
         return calibrate_method(method, input, opts);
     }
@@ -277,6 +324,26 @@ pub fn calibrate(method: Method, input: &Input<'_>, opts: &Options) -> Result<Ca
         }
     }
     let Some(mut cal) = chosen else {
+        // Every candidate refused: every reason, in order (the first is
+        // usually the real one), unless they are one reason or one is a
+        // usage error.
+        let same = refusals
+            .windows(2)
+            .all(|w| w[0].1.to_string() == w[1].1.to_string());
+        if !same
+            && !refusals
+                .iter()
+                .any(|(_, e)| matches!(e, Error::InvalidArgument(_) | Error::Interrupted))
+        {
+            let all: Vec<String> = refusals
+                .iter()
+                .map(|(m, e)| format!("'{m}': {e}"))
+                .collect();
+            return Err(Error::DataCondition(format!(
+                "no method could calibrate the data; each candidate of 'auto' refused, in order: {}",
+                all.join("; ")
+            )));
+        }
         return Err(refusals
             .pop()
             .map(|(_, e)| e)
@@ -360,7 +427,14 @@ pub fn rank_ellipsoid_models(mag: &[[f64; 3]], robust: bool) -> Vec<Method> {
 /// uncertainty, its warnings.
 fn calibrate_method(method: Method, input: &Input<'_>, opts: &Options) -> Result<Calibration> {
     let mut warnings = Vec::new();
-    let mut cal = calibrate_one(method, input, opts, &mut warnings)?;
+    let detects = method.needs_turns()
+        && (input.accel.is_some() || input.gyro.is_some())
+        && input.turns.is_none_or(|t| {
+            let have = channels::labelled_axes(t);
+            have.len() < 3
+        });
+    let mut cal = calibrate_one(method, input, opts, &mut warnings)
+        .map_err(|e| channels::in_input_terms(e, input.origin.kind, detects))?;
     warnings.append(&mut cal.warnings);
     cal.warnings = warnings;
     Ok(cal)

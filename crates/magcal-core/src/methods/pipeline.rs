@@ -8,7 +8,7 @@ use crate::calibration::{Calibration, Method};
 use crate::error::{Error, Result};
 use crate::fit::models::{EllipsoidModel, fit_model};
 use crate::geometry::Axis;
-use crate::methods::{Input, Options, assess, detect, paper, robust, run};
+use crate::methods::{Input, Options, assess, channels, detect, paper, robust, run};
 
 /// Refuses components that stick at their extreme value (saturation or
 /// clipping): more than 2 % of the samples, and at least 10, exactly at
@@ -57,13 +57,8 @@ pub(crate) fn check_input(input: &Input<'_>) -> Result<()> {
             });
         }
     }
-    if let Some((index, value)) = input
-        .mag
-        .iter()
-        .enumerate()
-        .find_map(|(i, x)| x.iter().find(|v| !v.is_finite()).map(|v| (i, *v)))
-    {
-        return Err(Error::NonFiniteSample { index, value });
+    if let Some(e) = crate::methods::channels::nonfinite_mag(input) {
+        return Err(e);
     }
     if n < crate::fit::ellipsoid::UNKNOWNS {
         return Err(Error::TooFewSamples {
@@ -120,9 +115,23 @@ pub(crate) fn calibrate_one(
     let mag = input.mag;
     // Turn labels: given, or detected for the turn-based methods.
     let mut detection = None;
+    let sensors = input.accel.is_some() || input.gyro.is_some();
+    let mut given_axes: Option<Vec<Axis>> = None;
     let labels: Option<Vec<Option<Axis>>> = match input.turns {
+        // Labels given for fewer than three turns (none: an empty turn
+        // column): keep them, detect the rest.
+        Some(t) if method.needs_turns() && sensors && channels::labelled_axes(t).len() < 3 => {
+            let d = detect::detect_turns(mag, input.accel, input.gyro)?;
+            let (labels, used) = channels::merge_labels(t, &d.turns);
+            given_axes = Some(channels::labelled_axes(t));
+            detection = Some(detect::Detection {
+                labels: labels.clone(),
+                turns: used,
+            });
+            Some(labels)
+        }
         Some(t) => Some(t.to_vec()),
-        None if method.needs_turns() && (input.accel.is_some() || input.gyro.is_some()) => {
+        None if method.needs_turns() && sensors => {
             let d = detect::detect_turns(mag, input.accel, input.gyro)?;
             let labels = d.labels.clone();
             detection = Some(d);
@@ -144,19 +153,44 @@ pub(crate) fn calibrate_one(
                 )
             })
             .collect();
-        warnings.push(format!(
-            "no turn column: detected {} turn(s) from the {}: {}",
-            d.turns.len(),
-            d.turns
-                .first()
-                .map(|t| t.source.as_str())
-                .unwrap_or("sensors"),
-            if found.is_empty() {
-                "none".to_string()
-            } else {
-                found.join(", ")
+        let found = if found.is_empty() {
+            "none".to_string()
+        } else {
+            found.join(", ")
+        };
+        let source = d
+            .turns
+            .first()
+            .map(|t| t.source.as_str())
+            .unwrap_or("sensors");
+        let names = |axes: &[Axis]| {
+            axes.iter()
+                .map(|a| a.to_string())
+                .collect::<Vec<_>>()
+                .join(", ")
+        };
+        let kind = input.origin.kind;
+        warnings.push(match &given_axes {
+            None => format!(
+                "no turn column: detected {} turn(s) from the {source}: {found}",
+                d.turns.len()
+            ),
+            Some(g) if g.is_empty() => format!(
+                "the turn column is empty everywhere: detected {} turn(s) from the {source}: {found}",
+                d.turns.len()
+            ),
+            Some(g) if matches!(kind, channels::InputKind::LogBin | channels::InputKind::FlightLog) => {
+                format!(
+                    "{}: turns found when reading it: {}; the others searched for again from the {source}: {found}",
+                    kind.name(),
+                    names(g)
+                )
             }
-        ));
+            Some(g) => format!(
+                "turns labelled in the input: {}; detected from the {source}: {found}",
+                names(g)
+            ),
+        });
     }
 
     // Robust loop: gross spikes, then off-ellipsoid samples (so that they
@@ -203,6 +237,7 @@ pub(crate) fn calibrate_one(
             accel: sub_accel.as_deref(),
             gyro: sub_gyro.as_deref(),
             time: None,
+            origin: input.origin,
         };
         out = run(method, &sub, sub_labels.as_deref(), opts)?;
         if !opts.robust || rounds >= robust::MAX_ROUNDS {
@@ -299,6 +334,7 @@ pub(crate) fn calibrate_one(
                     accel: boot_accel.as_deref(),
                     gyro: boot_gyro.as_deref(),
                     time: None,
+                    origin: Default::default(),
                 };
                 run(m, &inp, boot_labels.as_deref(), &ro).map(|o| (o.offset, o.t_unit))
             };
