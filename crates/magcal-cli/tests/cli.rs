@@ -402,16 +402,19 @@ fn relabelled(relabel: impl Fn(&str) -> &'static str) -> String {
 }
 
 #[test]
-fn only_the_z_turn_labelled_is_exit_1_and_says_what_to_record() {
+fn only_the_z_turn_labelled_detects_the_others_and_says_so() {
+    // The sample has an accelerometer: the unlabelled turns are detected
+    // (issue 11); the report says which turns were labelled.
     let dir = tempfile::tempdir().unwrap();
     let text = relabelled(|t| if t == "z" { "z" } else { "" });
     let p = write(dir.path(), "z_only.csv", &text);
     let o = run(&["calibrate", "--method", "paper", s(&p)]);
-    assert_eq!(code(&o), 1, "{}", stderr(&o));
-    let err = stderr(&o);
-    assert!(err.starts_with("magcal: "), "{err}");
-    assert!(err.contains("record one full turn"), "{err}");
-    assert!(stdout(&o).is_empty());
+    assert_eq!(code(&o), 0, "{}", stderr(&o));
+    let out = stdout(&o);
+    assert!(
+        out.contains("turns labelled in the input: z; detected from the accelerometer"),
+        "{out}"
+    );
 }
 
 #[test]

@@ -329,5 +329,8 @@ fn auto_keeps_every_candidates_reason_in_order() {
     let tilted: Vec<[f64; 3]> = sim.accel[..720].to_vec();
     let e = calibrate(Method::Auto, &Input::new(&one).with_accel(&tilted), &opts()).unwrap_err();
     let m = e.to_string();
-    assert!(matches!(e, Error::PlanarData { .. }), "one reason, typed: {m}");
+    assert!(
+        matches!(e, Error::PlanarData { .. }),
+        "one reason, typed: {m}"
+    );
 }
