@@ -208,6 +208,8 @@ class Calibration:
     def quality(self) -> Optional[Quality]: ...
     @property
     def uncertainty(self) -> Optional[Uncertainty]: ...
+    @property
+    def gyro(self) -> Optional[dict[str, Any]]: ...
     def apply(self, x: _ArrayLike) -> _F64Array: ...
     def export(
         self,
@@ -242,6 +244,7 @@ def calibrate(
     normalization: Union[str, float, None] = None,
     bootstrap_runs: Optional[int] = None,
     functional: Optional[str] = None,
+    gyro_unit: Optional[str] = None,
 ) -> Calibration: ...
 def calibrate_files(
     paths: Sequence[_Path],
@@ -252,6 +255,7 @@ def calibrate_files(
     bootstrap_runs: Optional[int] = None,
     functional: Optional[str] = None,
     errors: str = "raise",
+    gyro_unit: Optional[str] = None,
 ) -> list[Union[Calibration, BaseException]]: ...
 
 # ---------------------------------------------------------------------------

@@ -108,7 +108,8 @@ pub fn normalization_or(
 ///         converted to float64 first (one copy).
 ///     accel: accelerometer samples, shape (N, 3) (any unit; direction is
 ///         what counts), or None.
-///     gyro: gyroscope samples, shape (N, 3), rad/s, or None.
+///     gyro: gyroscope samples, shape (N, 3), rad/s or deg/s (see
+///         ``gyro_unit``), or None.
 ///     turns: one label per sample: 'x', 'y', 'z' for the turn about that
 ///         body axis, '' (or None) outside the turns. A list or a NumPy
 ///         string array.
@@ -124,6 +125,10 @@ pub fn normalization_or(
 ///         0 for none).
 ///     functional: 'range' (the paper's eq. 11, default) or 'variance' —
 ///         the functional J of the paper's steps 2 and 3.
+///     gyro_unit: 'rad/s' or 'deg/s', the unit of ``gyro``; None (default):
+///         measured from the data when ``time`` is given, else undetermined
+///         (the gyro's rate is then not used). A unit the data contradict
+///         raises DegenerateDataError. See ``Calibration.gyro``.
 ///
 /// Returns:
 ///     Calibration: ``x_c = matrix @ (x - offset)``.
@@ -138,7 +143,7 @@ pub fn normalization_or(
 ///
 /// The GIL is released while the core works.
 #[pyfunction]
-#[pyo3(signature = (mag, *, accel=None, gyro=None, turns=None, time=None, method="auto", robust=None, normalization=None, bootstrap_runs=None, functional=None))]
+#[pyo3(signature = (mag, *, accel=None, gyro=None, turns=None, time=None, method="auto", robust=None, normalization=None, bootstrap_runs=None, functional=None, gyro_unit=None))]
 #[allow(clippy::too_many_arguments)]
 pub fn calibrate(
     py: Python<'_>,
@@ -152,9 +157,11 @@ pub fn calibrate(
     normalization: Option<&Bound<'_, PyAny>>,
     bootstrap_runs: Option<usize>,
     functional: Option<&str>,
+    gyro_unit: Option<&str>,
 ) -> PyResult<PyCalibration> {
     let method = Method::parse(method).map_err(CoreError)?;
-    let opts = options(robust, normalization, bootstrap_runs, functional)?;
+    let mut opts = options(robust, normalization, bootstrap_runs, functional)?;
+    opts.gyro = gyro_options(gyro_unit, magcal_core::methods::channels::InputKind::Arrays)?;
     let mag = f64_array(mag, "mag", Shape::Rows3)?;
     let accel = opt_rows(accel, "accel")?;
     let gyro = opt_rows(gyro, "gyro")?;
@@ -170,6 +177,27 @@ pub fn calibrate(
     input.turns = labels.as_deref();
     let cal = crate::errors::detach_interruptible(py, || core_calibrate(method, &input, &opts))?;
     Ok(PyCalibration::new(cal))
+}
+
+/// The gyro's declared unit: `gyro_unit=`, else the format's (a log.bin
+/// and flight logs hold rad/s), else none (measured from the data).
+fn gyro_options(
+    unit: Option<&str>,
+    kind: magcal_core::methods::channels::InputKind,
+) -> PyResult<magcal_core::methods::gyro::GyroOptions> {
+    use magcal_core::methods::channels::InputKind;
+    use magcal_core::methods::gyro::{GyroOptions, GyroUnit};
+    Ok(match (unit, kind) {
+        (Some(u), _) => GyroOptions {
+            unit: Some(GyroUnit::parse(u).map_err(CoreError)?),
+            declared_by: Some("gyro_unit=".into()),
+        },
+        (None, InputKind::LogBin | InputKind::FlightLog) => GyroOptions {
+            unit: Some(GyroUnit::RadPerS),
+            declared_by: Some(format!("{} format", kind.name())),
+        },
+        (None, _) => GyroOptions::default(),
+    })
 }
 
 /// The core's options from the keyword arguments of [`calibrate`] and
@@ -206,8 +234,9 @@ fn options(
 ///
 /// Args:
 ///     paths: the files (str or os.PathLike), any number.
-///     method, robust, normalization, bootstrap_runs, functional: as for
-///         :func:`calibrate`.
+///     method, robust, normalization, bootstrap_runs, functional,
+///         gyro_unit: as for :func:`calibrate` (a log.bin and flight logs
+///         hold rad/s unless ``gyro_unit`` says otherwise).
 ///     errors: 'raise' (default): raise the first file's error (in the order
 ///         given) after all have run; 'return': put the exception in that
 ///         file's place in the list instead.
@@ -220,7 +249,7 @@ fn options(
 ///     OSError, LogFormatError, MagcalError: as :func:`read_log` and
 ///         :func:`calibrate`, for the first file that failed.
 #[pyfunction]
-#[pyo3(signature = (paths, *, method="auto", robust=None, normalization=None, bootstrap_runs=None, functional=None, errors="raise"))]
+#[pyo3(signature = (paths, *, method="auto", robust=None, normalization=None, bootstrap_runs=None, functional=None, errors="raise", gyro_unit=None))]
 #[allow(clippy::too_many_arguments)]
 pub fn calibrate_files(
     py: Python<'_>,
@@ -231,7 +260,11 @@ pub fn calibrate_files(
     bootstrap_runs: Option<usize>,
     functional: Option<&str>,
     errors: &str,
+    gyro_unit: Option<&str>,
 ) -> PyResult<Vec<Py<PyAny>>> {
+    if let Some(u) = gyro_unit {
+        magcal_core::methods::gyro::GyroUnit::parse(u).map_err(CoreError)?;
+    }
     let raise = match errors {
         "raise" => true,
         "return" => false,
@@ -258,7 +291,7 @@ pub fn calibrate_files(
                     let flag = cancel.clone();
                     magcal_core::interrupt::with_check(
                         move || flag.load(Ordering::Relaxed),
-                        || calibrate_path(p, method, &opts),
+                        || calibrate_path(p, method, &opts, gyro_unit),
                     )
                 })
                 .collect()
@@ -308,9 +341,14 @@ fn calibrate_path(
     path: &std::path::Path,
     method: Method,
     opts: &Options,
+    gyro_unit: Option<&str>,
 ) -> Result<Calibration, FileFailure> {
     use magcal_io::log_input::read_for_calibration;
     let input = read_for_calibration(path).map_err(FileFailure::Read)?;
+    let mut opts = opts.clone();
+    // The unit was checked before the files were read.
+    opts.gyro = gyro_options(gyro_unit, input.samples().kind).unwrap_or_default();
+    let opts = &opts;
     let mut cal = guarded(|| core_calibrate(method, &input.samples().input(), opts))
         .map_err(FileFailure::Calibrate)?;
     cal.warnings.extend(input.warnings());
@@ -661,6 +699,18 @@ impl PyCalibration {
     #[getter]
     fn uncertainty(&self) -> Option<PyUncertainty> {
         self.cal.uncertainty.clone().map(|u| PyUncertainty { u })
+    }
+
+    /// What the gyro check found, as a dict (the JSON ``gyro``: ``unit``,
+    /// ``how``, ``scale``, ``scale_sigma``, ``rotation_to_magnetometer``,
+    /// ``agrees``, ``flipped_axes``, …), or None without a gyro.
+    #[getter]
+    fn gyro<'py>(&self, py: Python<'py>) -> PyResult<Option<Bound<'py, PyAny>>> {
+        self.cal
+            .gyro
+            .as_ref()
+            .map(|g| crate::convert::serde_to_py(py, g))
+            .transpose()
     }
 
     /// Corrects raw samples: ``matrix @ (x - offset)`` for one sample of
