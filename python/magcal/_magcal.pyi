@@ -217,6 +217,8 @@ class Calibration:
     def earth_field(self) -> Optional[dict[str, Any]]: ...
     @property
     def heading_error(self) -> Optional[dict[str, Any]]: ...
+    @property
+    def gyro(self) -> Optional[dict[str, Any]]: ...
     def apply(self, x: _ArrayLike) -> _F64Array: ...
     def export(
         self,
@@ -260,6 +262,7 @@ def calibrate(
     date: Optional[str] = None,
     mag_unit: Optional[str] = None,
     turn_tilt: Optional[float] = None,
+    gyro_unit: Optional[str] = None,
 ) -> Calibration: ...
 def _cli_main(argv: Sequence[Union[str, os.PathLike[str]]]) -> int: ...
 def calibrate_files(
@@ -273,6 +276,7 @@ def calibrate_files(
     errors: str = "raise",
     progress: Optional[Any] = None,
     turn_tilt: Optional[float] = None,
+    gyro_unit: Optional[str] = None,
 ) -> list[Union[Calibration, BaseException]]: ...
 
 # ---------------------------------------------------------------------------

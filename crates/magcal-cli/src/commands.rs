@@ -355,6 +355,27 @@ fn load(path: &Path, compass: Option<usize>) -> Result<Loaded> {
     })
 }
 
+/// The gyro's declared unit: `--gyro-unit`, else the format's (a log.bin
+/// and flight logs hold rad/s), else none (measured from the data).
+fn gyro_options(
+    arg: Option<crate::cli::GyroUnitArg>,
+    kind: magcal_core::methods::channels::InputKind,
+) -> magcal_core::methods::gyro::GyroOptions {
+    use magcal_core::methods::channels::InputKind;
+    use magcal_core::methods::gyro::{GyroOptions, GyroUnit};
+    match (arg, kind) {
+        (Some(u), _) => GyroOptions {
+            unit: Some(u.unit()),
+            declared_by: Some("--gyro-unit".into()),
+        },
+        (None, InputKind::LogBin | InputKind::FlightLog) => GyroOptions {
+            unit: Some(GyroUnit::RadPerS),
+            declared_by: Some(format!("{} format", kind.name())),
+        },
+        (None, _) => GyroOptions::default(),
+    }
+}
+
 /// One input's calibration: the report text and the JSON document.
 struct Outcome {
     text: String,
@@ -388,6 +409,7 @@ fn calibrate_file(path: &Path, args: &CalibrateArgs, truth: Option<&Truth>) -> R
     opts.prediction.turn_tilt_deg = args.turn_tilt;
     opts.prior.prior = crate::prior_cli::prior_for(args, path, flight.as_deref())?;
     opts.robust = !args.no_robust;
+    opts.gyro = gyro_options(args.gyro_unit, samples.kind);
     let mut cal = core_calibrate(args.method.method(), &samples.input(), &opts)
         .with_context(|| format!("cannot calibrate {}", path.display()))?;
     crate::conventions_cli::finish(&mut cal, &prepared);

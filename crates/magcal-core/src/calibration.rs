@@ -231,6 +231,8 @@ pub struct Calibration {
     /// Out-of-sample evidence for the model and which parameters the data
     /// determined ([`crate::methods::selection`]).
     pub model_selection: Option<crate::methods::selection::ModelSelection>,
+    /// What the gyro check found (unit, frame; `None` without a gyro).
+    pub gyro: Option<crate::methods::gyro::GyroReport>,
 }
 
 impl Calibration {
@@ -253,6 +255,7 @@ impl Calibration {
             prior: None,
             screening: None,
             model_selection: None,
+            gyro: None,
         }
     }
 

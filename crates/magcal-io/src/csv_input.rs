@@ -184,6 +184,9 @@ pub struct Samples {
     /// How a long CSV was condensed into block means on the way in
     /// ([`crate::csv_stream`]); `None` when every row is a sample.
     pub condensed: Option<crate::csv_stream::Condensed>,
+    /// The kind of input (messages name a CSV's lines, a log.bin's
+    /// records).
+    pub kind: magcal_core::methods::channels::InputKind,
 }
 
 impl Samples {
@@ -204,6 +207,10 @@ impl Samples {
         input.accel = self.accel.as_deref();
         input.gyro = self.gyro.as_deref();
         input.time = self.time.as_deref();
+        input.origin = magcal_core::methods::channels::Origin {
+            kind: self.kind,
+            positions: (self.lines.len() == self.mag.len()).then_some(&self.lines[..]),
+        };
         input
     }
 }
@@ -455,6 +462,7 @@ pub(crate) fn parse_chunk(
         time: time_col.map(|_| Vec::new()),
         turns: turn_col.map(|_| Vec::new()),
         ignored_columns: ignored,
+        kind: magcal_core::methods::channels::InputKind::Csv,
         ..Samples::default()
     };
 

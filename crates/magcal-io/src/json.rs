@@ -129,6 +129,12 @@ pub struct CalibrationDoc {
     /// a heading method's assumption check.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub model_selection: Option<magcal_core::methods::selection::ModelSelection>,
+    /// What the gyro check found: the unit (declared, measured or
+    /// undetermined), the measured scale and its σ, the rotation to the
+    /// magnetometer and the agreement with the accelerometer or the turn
+    /// axes (`docs/cli.md`); absent without a gyro.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub gyro: Option<magcal_core::methods::gyro::GyroReport>,
 }
 
 /// A log condensed into block means (`magcal_core::reduce`).
@@ -386,6 +392,7 @@ impl CalibrationDoc {
             warning_details: crate::codes::warning_docs(&cal.warnings),
             screening: cal.screening.clone(),
             model_selection: cal.model_selection.clone(),
+            gyro: cal.gyro.clone(),
         }
     }
 
@@ -413,6 +420,7 @@ impl CalibrationDoc {
         cal.prior = self.prior.clone();
         cal.screening = self.screening.clone();
         cal.model_selection = self.model_selection.clone();
+        cal.gyro = self.gyro.clone();
         Ok(cal)
     }
 

@@ -108,7 +108,8 @@ pub fn normalization_or(
 ///         converted to float64 first (one copy).
 ///     accel: accelerometer samples, shape (N, 3) (any unit; direction is
 ///         what counts), or None.
-///     gyro: gyroscope samples, shape (N, 3), rad/s, or None.
+///     gyro: gyroscope samples, shape (N, 3), rad/s or deg/s (see
+///         ``gyro_unit``), or None.
 ///     turns: one label per sample: 'x', 'y', 'z' for the turn about that
 ///         body axis, '' (or None) outside the turns. A list or a NumPy
 ///         string array.
@@ -150,6 +151,10 @@ pub fn normalization_or(
 ///         vertical in the predicted heading error of the turn-only methods
 ///         when no accelerometer measures it (default 1: hand-held turns;
 ///         a turntable: e.g. 0.05). See ``Calibration.heading_error``.
+///     gyro_unit: 'rad/s' or 'deg/s', the unit of ``gyro``; None (default):
+///         measured from the data when ``time`` is given, else undetermined
+///         (the gyro's rate is then not used). A unit the data contradict
+///         raises DegenerateDataError. See ``Calibration.gyro``.
 ///
 /// Returns:
 ///     Calibration: ``x_c = matrix @ (x - offset)``; its document
@@ -165,7 +170,7 @@ pub fn normalization_or(
 ///
 /// The GIL is released while the core works.
 #[pyfunction]
-#[pyo3(signature = (mag, *, accel=None, gyro=None, turns=None, time=None, method="auto", robust=None, normalization=None, bootstrap_runs=None, functional=None, hemisphere=None, mag_handedness=None, accel_convention=None, held_up=None, location=None, date=None, mag_unit=None, condense=None, turn_tilt=None))]
+#[pyo3(signature = (mag, *, accel=None, gyro=None, turns=None, time=None, method="auto", robust=None, normalization=None, bootstrap_runs=None, functional=None, hemisphere=None, mag_handedness=None, accel_convention=None, held_up=None, location=None, date=None, mag_unit=None, condense=None, turn_tilt=None, gyro_unit=None))]
 #[allow(clippy::too_many_arguments)]
 pub fn calibrate(
     py: Python<'_>,
@@ -188,6 +193,7 @@ pub fn calibrate(
     mag_unit: Option<&str>,
     condense: Option<usize>,
     turn_tilt: Option<f64>,
+    gyro_unit: Option<&str>,
 ) -> PyResult<PyCalibration> {
     let method = Method::parse(method).map_err(CoreError)?;
     let mut opts = options(robust, normalization, bootstrap_runs, functional)?;
@@ -203,6 +209,7 @@ pub fn calibrate(
     if let Some(t) = turn_tilt {
         opts.prediction.turn_tilt_deg = t;
     }
+    opts.gyro = gyro_options(gyro_unit, magcal_core::methods::channels::InputKind::Arrays)?;
     let mag = f64_array(mag, "mag", Shape::Rows3)?;
     let accel = opt_rows(accel, "accel")?;
     let gyro = opt_rows(gyro, "gyro")?;
@@ -248,6 +255,27 @@ pub fn calibrate(
     Ok(out)
 }
 
+/// The gyro's declared unit: `gyro_unit=`, else the format's (a log.bin
+/// and flight logs hold rad/s), else none (measured from the data).
+fn gyro_options(
+    unit: Option<&str>,
+    kind: magcal_core::methods::channels::InputKind,
+) -> PyResult<magcal_core::methods::gyro::GyroOptions> {
+    use magcal_core::methods::channels::InputKind;
+    use magcal_core::methods::gyro::{GyroOptions, GyroUnit};
+    Ok(match (unit, kind) {
+        (Some(u), _) => GyroOptions {
+            unit: Some(GyroUnit::parse(u).map_err(CoreError)?),
+            declared_by: Some("gyro_unit=".into()),
+        },
+        (None, InputKind::LogBin | InputKind::FlightLog) => GyroOptions {
+            unit: Some(GyroUnit::RadPerS),
+            declared_by: Some(format!("{} format", kind.name())),
+        },
+        (None, _) => GyroOptions::default(),
+    })
+}
+
 /// The core's options from the keyword arguments of [`calibrate`] and
 /// [`calibrate_files`] (`None`: the default).
 fn options(
@@ -288,8 +316,8 @@ fn options(
 ///         ``fsspec.open(url).open()`` returns; read whole, with the GIL,
 ///         before the calibrations start). Any number.
 ///     method, robust, normalization, bootstrap_runs, functional,
-///         turn_tilt: as for
-///         :func:`calibrate`.
+///         turn_tilt, gyro_unit: as for :func:`calibrate` (a log.bin and
+///         flight logs hold rad/s unless ``gyro_unit`` says otherwise).
 ///     errors: 'raise' (default): raise the first file's error (in the order
 ///         given) after all have run; 'return': put the exception in that
 ///         file's place in the list instead.
@@ -307,7 +335,7 @@ fn options(
 ///     OSError, LogFormatError, MagcalError: as :func:`read_log` and
 ///         :func:`calibrate`, for the first file that failed.
 #[pyfunction]
-#[pyo3(signature = (paths, *, method="auto", robust=None, normalization=None, bootstrap_runs=None, functional=None, errors="raise", progress=None, turn_tilt=None))]
+#[pyo3(signature = (paths, *, method="auto", robust=None, normalization=None, bootstrap_runs=None, functional=None, errors="raise", progress=None, turn_tilt=None, gyro_unit=None))]
 #[allow(clippy::too_many_arguments)]
 pub fn calibrate_files(
     py: Python<'_>,
@@ -320,7 +348,11 @@ pub fn calibrate_files(
     errors: &str,
     progress: Option<Bound<'_, PyAny>>,
     turn_tilt: Option<f64>,
+    gyro_unit: Option<&str>,
 ) -> PyResult<Vec<Py<PyAny>>> {
+    if let Some(u) = gyro_unit {
+        magcal_core::methods::gyro::GyroUnit::parse(u).map_err(CoreError)?;
+    }
     let raise = match errors {
         "raise" => true,
         "return" => false,
@@ -362,7 +394,7 @@ pub fn calibrate_files(
                     let flag = cancel.clone();
                     let r = magcal_core::interrupt::with_check(
                         move || flag.load(Ordering::Relaxed),
-                        || calibrate_source(src, method, &opts),
+                        || calibrate_source(src, method, &opts, gyro_unit),
                     );
                     let n = done.fetch_add(1, Ordering::Relaxed) + 1;
                     if let Some((cb, tqdm)) = &progress {
@@ -491,6 +523,7 @@ fn calibrate_source(
     src: &FileSource,
     method: Method,
     opts: &Options,
+    gyro_unit: Option<&str>,
 ) -> Result<PyCalibration, FileFailure> {
     use magcal_io::input::{CalibrationInput, ReadOptions};
     use magcal_io::provenance::{SensorDoc, read_for_calibration_hashed, read_stream_hashed};
@@ -500,6 +533,10 @@ fn calibrate_source(
         None => read_stream_hashed(src.bytes.as_slice(), &ropts),
     }
     .map_err(FileFailure::Read)?;
+    let mut opts = opts.clone();
+    // The unit was checked before the files were read.
+    opts.gyro = gyro_options(gyro_unit, input.samples().kind).unwrap_or_default();
+    let opts = &opts;
     let mut cal = guarded(|| core_calibrate(method, &input.samples().input(), opts))
         .map_err(FileFailure::Calibrate)?;
     cal.warnings.extend(input.warnings());
@@ -903,6 +940,18 @@ impl PyCalibration {
             .heading_error
             .as_ref()
             .map(|h| serde_to_py(py, h))
+            .transpose()
+    }
+
+    /// What the gyro check found, as a dict (the JSON ``gyro``: ``unit``,
+    /// ``how``, ``scale``, ``scale_sigma``, ``rotation_to_magnetometer``,
+    /// ``agrees``, ``flipped_axes``, …), or None without a gyro.
+    #[getter]
+    fn gyro<'py>(&self, py: Python<'py>) -> PyResult<Option<Bound<'py, PyAny>>> {
+        self.cal
+            .gyro
+            .as_ref()
+            .map(|g| crate::convert::serde_to_py(py, g))
             .transpose()
     }
 
