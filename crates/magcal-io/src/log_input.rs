@@ -44,6 +44,9 @@ pub struct LogSamples {
     /// Whether those registers were non-zero and undone: the samples are
     /// the raw sensor's field, `m_raw = (I + S)⁻¹ (m_out − H)`.
     pub correction_undone: bool,
+    /// Records skipped for a NaN or infinite magnetometer reading, and the
+    /// record number (`seq`) of the first of them.
+    pub non_finite: (u64, Option<u64>),
 }
 
 /// The `capture_correction` section of a calibration of an ADIS16480
@@ -66,9 +69,6 @@ pub struct CaptureCorrectionDoc {
     pub undone: bool,
     /// What the calibration corrects, in words.
     pub note: String,
-    /// Records skipped for a NaN or infinite magnetometer reading, and the
-    /// record number (`seq`) of the first of them.
-    pub non_finite: (u64, Option<u64>),
 }
 
 impl LogSamples {
@@ -110,6 +110,9 @@ impl LogSamples {
             soft_iron_codes: self.capture_registers.map(|c| c.soft_iron),
             undone: self.correction_undone,
             note,
+        })
+    }
+
     /// The warning a calibration of these samples carries when records
     /// with a NaN or infinite magnetometer reading were skipped (naming the
     /// first), `None` otherwise.
