@@ -24,6 +24,8 @@ pub struct Cli {
 }
 
 /// The subcommands.
+// Parsed once per run: the size of `calibrate`'s options does not matter.
+#[allow(clippy::large_enum_variant)]
 #[derive(Debug, Subcommand)]
 pub enum Command {
     /// Calibrate a magnetometer log (log.bin or CSV) and print a report.
