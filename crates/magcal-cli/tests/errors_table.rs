@@ -144,6 +144,19 @@ fn csv_of(header: &str, rows: &[String]) -> String {
     t
 }
 
+/// The sample with its mx and my columns swapped (a mirrored magnetometer).
+fn swap_mx_my(header: &str, rows: &[String]) -> String {
+    let swapped: Vec<String> = rows
+        .iter()
+        .map(|r| {
+            let mut c: Vec<&str> = r.split(',').collect();
+            c.swap(1, 2);
+            c.join(",")
+        })
+        .collect();
+    csv_of(header, &swapped)
+}
+
 /// Runs `magcal calibrate PATH --json OUT [extra]` and collects the outcome.
 fn calibrate(path: &Path, extra: &[&str]) -> (Outcome, String) {
     let dir = tempfile::tempdir().unwrap();
@@ -532,6 +545,23 @@ fn case(n: &str, dir: &Path) -> (Outcome, PathBuf) {
         "an unknown binary format (an ELF header)" => run(
             file(dir, "elf", [0x7F, b'E', b'L', b'F', 2, 1, 1, 0, 0, 0]),
             &[],
+        ),
+        "a still recording: the sensor did not move (`tests/data/real/sunsided_unmoved_x_forward_head.csv`)" => {
+            run(
+                root().join("tests/data/real/sunsided_unmoved_x_forward_head.csv"),
+                &[],
+            )
+        }
+        "mx and my swapped (a mirrored magnetometer), nothing stated" => {
+            run(csv("swapped.csv", swap_mx_my(&header, &rows)), &[])
+        }
+        "`--registers` for mx and my swapped, `--mag-handedness mirrored`" => run(
+            csv("swapped_reg.csv", swap_mx_my(&header, &rows)),
+            &["--mag-handedness", "mirrored", "--registers"],
+        ),
+        "a gyro unit the data contradict (`--gyro-unit deg/s` on the sample's rad/s gyro)" => run(
+            csv("gyro_rad.csv", csv_of(&header, &rows)),
+            &["--gyro-unit", "deg/s"],
         ),
         "a log.bin whose every record is damaged" => {
             let mut bin = log_bin(dir);

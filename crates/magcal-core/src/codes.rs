@@ -190,6 +190,81 @@ pub const WARNING_CODES: &[WarningRule] = &[
         &["orientations for the cross-axis terms"],
     ),
     w(
+        "W015-screening-rejected-many",
+        Severity::Warning,
+        &["SCREENING REJECTED"],
+    ),
+    w(
+        "W016-second-magnetic-environment",
+        Severity::Warning,
+        &["second magnetic environment"],
+    ),
+    w(
+        "W017-shape-held",
+        Severity::Info,
+        &["the samples do not determine"],
+    ),
+    w(
+        "W018-assumption-check",
+        Severity::Warning,
+        &["explains the field magnitude worse"],
+    ),
+    w(
+        "W019-no-heading-prediction",
+        Severity::Warning,
+        &["no heading-error prediction:"],
+    ),
+    w(
+        "W020-residual-above-noise",
+        Severity::Warning,
+        &["the noise from successive differences"],
+    ),
+    w(
+        "W021-mirrored-magnetometer",
+        Severity::Warning,
+        &["the magnetometer is mirrored"],
+    ),
+    w(
+        "W022-inclination-off-model",
+        Severity::Warning,
+        &["the measured inclination", "differs from the model"],
+    ),
+    w(
+        "W023-field-strength-off-model",
+        Severity::Warning,
+        &["the measured field strength", "times the model"],
+    ),
+    w(
+        "W024-earth-model-unavailable",
+        Severity::Info,
+        &["earth field:", "no model check"],
+    ),
+    w(
+        "W025-gyro-unit-undetermined",
+        Severity::Warning,
+        &["the gyro's unit is undetermined"],
+    ),
+    w(
+        "W026-gyro-axes-disagree",
+        Severity::Warning,
+        &["(gyro x, y, z read"],
+    ),
+    w(
+        "W027-channel-not-finite",
+        Severity::Warning,
+        &["is not a finite number at"],
+    ),
+    w(
+        "W028-turns-partly-labelled",
+        Severity::Info,
+        &["turns labelled in the input"],
+    ),
+    w(
+        "W029-turn-column-empty",
+        Severity::Info,
+        &["the turn column is empty everywhere"],
+    ),
+    w(
         "W101-flight-samples-outside-imu",
         Severity::Warning,
         &["lie outside the IMU's time span"],
@@ -276,6 +351,22 @@ pub const ERROR_CODES: &[ErrorRule] = &[
         "disagree on the sign of the vertical",
     ),
     e("E022-singular-correction", "DataCondition", "singular"),
+    e(
+        "E023-still-recording",
+        "DataCondition",
+        "the samples cover too few directions",
+    ),
+    e(
+        "E024-gyro-unit-contradicted",
+        "DataCondition",
+        "the gyro unit is declared",
+    ),
+    e(
+        "E025-registers-mirrored",
+        "Conventions",
+        "the correction is mirrored",
+    ),
+    e("E026-signs-not-settled", "Conventions", ""),
     e("E029-data-condition", "DataCondition", ""),
     e("E030-interrupted", "Interrupted", ""),
     e("E031-invalid-argument", "InvalidArgument", ""),

@@ -289,6 +289,7 @@ mod tests {
         use crate::logfile::{AdisRecord, Header, LogWriter, Record};
         let mut h = Header::adis16480();
         h.serial_num = serial;
+        h.prod_id = crate::adis16480::PROD_ID_ADIS16480;
         let mut buf = Vec::new();
         let mut w = LogWriter::create(&mut buf, &h).unwrap();
         for i in 0..10u32 {

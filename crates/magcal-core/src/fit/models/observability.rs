@@ -99,10 +99,10 @@ const NAMES: [&str; 6] = ["T_xx", "T_yy", "T_zz", "T_xy", "T_xz", "T_yz"];
 /// ```
 /// use magcal_core::fit::EllipsoidModel;
 /// use magcal_core::fit::models::observability::{HOLD_THRESHOLD, fit_model_observable};
-/// // A level band (±10° about the horizontal): the vertical is barely seen.
+/// // A level band (±2° about the horizontal): the vertical is barely seen.
 /// let pts: Vec<[f64; 3]> = (0..2000).map(|i| {
 ///     let t = i as f64 * 0.031;
-///     let el = 0.17 * (i as f64 * 0.0021).sin();
+///     let el = 0.035 * (i as f64 * 0.0021).sin();
 ///     let w = 1.0 + 3e-3 * ((i * 7919 % 101) as f64 / 50.0 - 1.0);
 ///     [w * el.cos() * t.cos(), 1.1 * w * el.cos() * t.sin(), 0.9 * w * el.sin()]
 /// }).collect();
