@@ -5,6 +5,7 @@
 use magcal_core::codes::{UNCLASSIFIED_ERROR, error_code as code_of, variant_name};
 
 use crate::commands::DeviceFailure;
+#[cfg(feature = "device")]
 use crate::device::buspirate::BusPirateError;
 
 /// A device failure's code, from its message (the driver's error is
@@ -65,6 +66,7 @@ pub fn error_code(err: &anyhow::Error) -> &'static str {
             let d = format!("{e:?}");
             return code_of(variant_name(&d, &[]), &e.to_string());
         }
+        #[cfg(feature = "device")]
         if let Some(e) = cause.downcast_ref::<BusPirateError>() {
             let d = format!("{e:?}");
             return code_of(variant_name(&d, &[]), &e.to_string());

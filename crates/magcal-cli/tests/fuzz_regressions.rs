@@ -13,6 +13,7 @@ mod calibrate;
 mod csv;
 #[path = "../../../fuzz/bodies/dataflash.rs"]
 mod dataflash;
+#[cfg(feature = "device")]
 #[path = "../../../fuzz/bodies/device.rs"]
 mod device;
 #[path = "../../../fuzz/bodies/json.rs"]
@@ -67,5 +68,6 @@ target!(csv, 5);
 target!(json, 3);
 target!(dataflash, 2);
 target!(ulog, 2);
+#[cfg(feature = "device")]
 target!(device, 3);
 target!(calibrate, 3);
