@@ -115,7 +115,10 @@ def test_to_frame_has_the_summary_columns(sample: Path, tmp_path: Path) -> None:
 
 def test_summary_columns_are_the_documented_contract(repo: Path) -> None:
     text = (repo / "docs" / "cli.md").read_text()
-    section = text[text.index("### The summary table") :]
+    start = text.index("### The summary table")
+    # Up to the next heading: later sections have tables of their own.
+    ends = [i for i in (text.find("\n## ", start), text.find("\n### ", start + 1)) if i > 0]
+    section = text[start : min(ends, default=len(text))]
     documented = re.findall(r"^\| `([a-z0-9_]+)` \|", section, flags=re.M)
     assert documented == list(fleet.COLUMNS)
 
