@@ -563,6 +563,12 @@ fn case(n: &str, dir: &Path) -> (Outcome, PathBuf) {
             csv("gyro_rad.csv", csv_of(&header, &rows)),
             &["--gyro-unit", "deg/s"],
         ),
+        "bursty time stamps (`tests/data/real/sunsided_set2/rotate-ccw-around-z-pointing-up.csv`, `--accel-convention gravity`)" => {
+            run(
+                root().join("tests/data/real/sunsided_set2/rotate-ccw-around-z-pointing-up.csv"),
+                &["--accel-convention", "gravity"],
+            )
+        }
         "a log.bin whose every record is damaged" => {
             let mut bin = log_bin(dir);
             let h = header_len(&bin);

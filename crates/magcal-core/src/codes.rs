@@ -265,6 +265,11 @@ pub const WARNING_CODES: &[WarningRule] = &[
         &["the turn column is empty everywhere"],
     ),
     w(
+        "W030-time-stamps-irregular",
+        Severity::Warning,
+        &["the time stamps are irregular"],
+    ),
+    w(
         "W101-flight-samples-outside-imu",
         Severity::Warning,
         &["lie outside the IMU's time span"],

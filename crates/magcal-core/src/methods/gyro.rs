@@ -420,6 +420,9 @@ pub fn prepare(
         ..GyroReport::default()
     };
     let mut warnings = Vec::new();
+    if let Some(t) = time {
+        warnings.extend(crate::methods::time_stamps::warning(t));
+    }
     let measured = match time {
         Some(t) => measure(mag, gyro, t),
         None => Err("the input has no time stamps".into()),

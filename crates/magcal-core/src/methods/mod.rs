@@ -29,6 +29,7 @@ pub mod prior;
 pub mod robust;
 pub mod screening;
 pub mod selection;
+pub mod time_stamps;
 
 mod ellipsoid;
 pub(crate) mod estimator;
