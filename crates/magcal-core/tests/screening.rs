@@ -172,7 +172,7 @@ fn no_robust_turns_screening_off() {
 }
 
 #[test]
-fn low_coverage_holds_the_vertical_and_prefers_a_simpler_model() {
+fn low_coverage_holds_the_vertical_and_ranks_the_held_fits() {
     // Level flight, ±4° of roll and pitch, no inverted period: the
     // vertical is seen only through the few degrees of tilt.
     let (mag, time) = flight(6000, (0, 0), 4.0, 10);
@@ -186,8 +186,18 @@ fn low_coverage_holds_the_vertical_and_prefers_a_simpler_model() {
     assert!(ms.held.iter().any(|h| h == "T_zz"), "{:?}", ms.parameters);
     assert!(!ms.held.iter().any(|h| h == "T_xx"), "{:?}", ms.parameters);
     assert!(cal.warnings.iter().any(|w| w.contains("do not determine")));
+    // `auto` ranks the models as they are fitted, with T_zz held
+    // (`fit::cv_held`), not the unheld algebraic ones (whose sym fits the
+    // noise along the vertical): held, sym determines the horizontal
+    // shear the distortion has and predicts best. On an independent
+    // flight (seed 77) measured: field-magnitude rms 0.155 % for sym,
+    // 0.454 % diag, 0.846 % sphere; heading spread 1.05°, 3.2°, 5.3°.
     let rank = rank_ellipsoid_models(&mag, true);
-    assert_ne!(rank[0], Method::Sym, "{:?} {:?}", rank, ms.cv);
+    assert_eq!(rank[0], Method::Sym, "{:?} {:?}", rank, ms.cv);
+    let (other, _) = flight(6000, (0, 0), 4.0, 77);
+    let out = |m| cv_rms(&other, &calibrate(m, &input, &Options::default()).unwrap());
+    let (sym, diag, sphere) = (out(Method::Sym), out(Method::Diag), out(Method::Sphere));
+    assert!(sym < 0.5 * diag && diag < sphere, "{sym} {diag} {sphere}");
     // With the whole sphere covered nothing is held and sym is chosen
     // (the distortion has cross terms).
     let (full, t2) = flight(6000, (0, 0), 80.0, 11);

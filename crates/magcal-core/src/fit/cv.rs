@@ -97,7 +97,10 @@ impl CvReport {
 
 /// Block index of every sample (see the [module docs](self)):
 /// `(blocks, block_seconds, block_samples)`.
-fn assign_blocks(n: usize, time: Option<&[f64]>) -> (Vec<usize>, Option<f64>, Option<usize>) {
+pub(crate) fn assign_blocks(
+    n: usize,
+    time: Option<&[f64]>,
+) -> (Vec<usize>, Option<f64>, Option<usize>) {
     if let Some(t) = time
         && t.len() == n
         && n > 0

@@ -2,6 +2,7 @@
 //! design row of algorithm.md §2).
 
 pub mod cv;
+pub mod cv_held;
 pub mod ellipsoid;
 mod kernel;
 pub mod models;

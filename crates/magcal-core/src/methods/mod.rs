@@ -383,7 +383,7 @@ fn calibrate_auto(method: Method, input: &Input<'_>, opts: &Options) -> Result<C
     cal.warnings = warnings;
     cal.auto = Some(AutoReport { candidates });
     if let Some(ms) = &mut cal.model_selection {
-        let (ranked, _) = ellipsoid_ranking(input, opts.robust);
+        let (ranked, _) = ellipsoid_ranking(input, opts.robust, opts.selection.hold_threshold);
         ms.ranking = Some(ranked.iter().map(|m| m.as_str().to_string()).collect());
     }
     Ok(cal)
@@ -414,7 +414,7 @@ pub fn auto_candidates(input: &Input<'_>, opts: &Options) -> Vec<Method> {
         Some(m) => vec![m],
         None => Vec::new(),
     };
-    c.extend(ellipsoid_ranking(input, opts.robust).0);
+    c.extend(ellipsoid_ranking(input, opts.robust, opts.selection.hold_threshold).0);
     c
 }
 
@@ -422,15 +422,26 @@ pub fn auto_candidates(input: &Input<'_>, opts: &Options) -> Vec<Method> {
 /// ranked by out-of-sample evidence ([`selection::rank`]: 5-fold
 /// cross-validation of the field-magnitude residual, the simplest model
 /// within one standard error of the best first; a model some fold cannot
-/// determine comes last), on the samples the screening keeps
+/// determine comes last) of the models as they are fitted — with the
+/// shape parameters the coverage does not determine held
+/// ([`selection::rank_held`]) — on the samples the screening keeps
 /// ([`screening`], when `robust`).
 pub fn rank_ellipsoid_models(mag: &[[f64; 3]], robust: bool) -> Vec<Method> {
-    ellipsoid_ranking(&Input::new(mag), robust).0
+    ellipsoid_ranking(
+        &Input::new(mag),
+        robust,
+        crate::fit::models::observability::HOLD_THRESHOLD,
+    )
+    .0
 }
 
 /// [`rank_ellipsoid_models`] with the input's time stamps (blocks of
 /// [`crate::fit::cv::BLOCK_SECONDS`]) and the evidence.
-fn ellipsoid_ranking(input: &Input<'_>, robust: bool) -> (Vec<Method>, crate::fit::cv::CvReport) {
+fn ellipsoid_ranking(
+    input: &Input<'_>,
+    robust: bool,
+    threshold: f64,
+) -> (Vec<Method>, crate::fit::cv::CvReport) {
     let mag = input.mag;
     let keep = if robust {
         screening::screen(mag, input.time)
@@ -441,7 +452,7 @@ fn ellipsoid_ranking(input: &Input<'_>, robust: bool) -> (Vec<Method>, crate::fi
     };
     let xs = subset(mag, &keep);
     let time = input.time.map(|t| subset(t, &keep));
-    selection::rank(&xs, time.as_deref())
+    selection::rank_held(&xs, time.as_deref(), threshold)
 }
 
 /// One method by name: the method, its robust loop, scale, quality and

@@ -106,9 +106,23 @@ fn method_of(m: EllipsoidModel) -> Method {
 }
 
 /// The ellipsoid models ranked by out-of-sample evidence, and the
-/// evidence.
+/// evidence ([`rank_held`] at [`HOLD_THRESHOLD`]).
 pub fn rank(mag: &[[f64; 3]], time: Option<&[f64]>) -> (Vec<Method>, CvReport) {
-    let cv = cross_validate(mag, time);
+    rank_held(mag, time, HOLD_THRESHOLD)
+}
+
+/// The ellipsoid models ranked by the out-of-sample evidence of the
+/// models as they are fitted with holding at `threshold`
+/// ([`crate::fit::cv_held::cross_validate_as_fitted`]: the algebraic
+/// cross-validation when it scores them, the held fits refitted per fold
+/// when some parameter is held or some model undetermined), and the
+/// evidence.
+pub fn rank_held(
+    mag: &[[f64; 3]],
+    time: Option<&[f64]>,
+    threshold: f64,
+) -> (Vec<Method>, CvReport) {
+    let cv = crate::fit::cv_held::cross_validate_as_fitted(mag, time, threshold);
     let ranked = rank_models(&cv).into_iter().map(method_of).collect();
     (ranked, cv)
 }
