@@ -36,6 +36,7 @@ from typing import Any
 
 from . import fleet, paper
 from ._magcal import (
+    AccelCalibration,
     AngleStepResult,
     Calibration,
     DegenerateDataError,
@@ -63,6 +64,7 @@ from ._magcal import (
     UsageError,
     __version__,
     calibrate,
+    calibrate_accel,
     calibrate_files,
     cholesky_upper,
     discrete_newton,
@@ -84,6 +86,8 @@ __all__ = [
     "Step",
     "Quality",
     "Uncertainty",
+    "calibrate_accel",
+    "AccelCalibration",
     # building blocks
     "fit_ellipsoid",
     "EllipsoidFit",

@@ -92,3 +92,28 @@ def test_calibrate_files_refuses_the_short_flight_log() -> None:
     assert len(out) == 1
     assert "8 samples" in str(out[0])
     assert isinstance(out[0], magcal.InsufficientDataError), out[0]
+
+
+@pytest.mark.parametrize("compass", [1, 2])
+def test_read_log_chooses_the_compass(compass: int) -> None:
+    # compass=N reads MAG{N+1}: its records and time stamps, as DFReader
+    # reads them (the correction undone is checked per instance in Rust,
+    # crates/magcal-io/tests/flight_logs.rs).
+    ref = reference(compass)
+    data = magcal.read_log(FIXTURE, compass=compass)
+    assert data.metadata["instance"] == compass
+    rows = [ref["mags"][int(line) - 1] for line in data.lines]
+    assert len(rows) == len(ref["mags"])
+    assert data.time is not None
+    np.testing.assert_allclose(data.time, np.array([r[0] for r in rows]) * 1e-6, atol=1e-9)
+    default = magcal.read_log(FIXTURE)
+    assert not np.allclose(data.mag, default.mag)
+
+
+def test_read_log_compass_needs_a_flight_log(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    p = tmp_path / "log.csv"
+    p.write_text("mx,my,mz\n1,2,3\n")
+    with pytest.raises(ValueError, match="not an ArduPilot or PX4 log"):
+        magcal.read_log(p, compass=1)
+    with pytest.raises(Exception, match="compass"):
+        magcal.read_log(FIXTURE, compass=7)

@@ -435,6 +435,15 @@ pub fn classify(e: &Error) -> (Class, &'static str, Vec<(&'static str, Detail)>)
             "GravityNotVaried",
             vec![("ratio", Float(*ratio))],
         ),
+        Error::TooFewPoses { got, need, missing } => (
+            Class::Insufficient,
+            "TooFewPoses",
+            vec![
+                ("got", int(*got)),
+                ("need", int(*need)),
+                ("missing", Text(missing.clone())),
+            ],
+        ),
         Error::Saturated {
             component,
             value,

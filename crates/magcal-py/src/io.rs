@@ -174,8 +174,15 @@ fn header_dict<'py>(
 /// format is detected from the first bytes, and the readers the CLI uses (magcal-io) do the
 /// work, so Python and ``magcal calibrate`` see the same samples.
 ///
+/// A ``log.bin`` recorded while the ADIS16480 applied its correction
+/// registers (recorded in its header since log.bin 1.1) has them undone: the
+/// samples are the raw sensor's (``metadata['correction_undone']``).
+///
 /// Args:
 ///     path: the file (str or os.PathLike).
+///     compass: a flight log's compass instance (0, 1, 2, …), as
+///         ``magcal calibrate --compass N``; None: the autopilot's primary
+///         compass. Only for ArduPilot and PX4 logs.
 ///
 /// Returns:
 ///     LogData: ``mag``, ``accel``, ``gyro``, ``time``, ``turns``, ``lines``
@@ -188,7 +195,15 @@ fn header_dict<'py>(
 ///         message names the line, or what is wrong with the log.bin).
 ///     NonFiniteError: a CSV magnetometer value is NaN or infinite.
 #[pyfunction]
-pub fn read_log(py: Python<'_>, path: PathBuf) -> PyResult<PyLogData> {
+#[pyo3(signature = (path, *, compass=None))]
+pub fn read_log(py: Python<'_>, path: PathBuf, compass: Option<usize>) -> PyResult<PyLogData> {
+    let not_flight = || {
+        pyo3::exceptions::PyValueError::new_err(format!(
+            "compass={} chooses a flight log's compass, but {} is not an ArduPilot or PX4 log",
+            compass.unwrap_or(0),
+            path.display()
+        ))
+    };
     let is_bin = log_input::is_log_file(&path).map_err(|e| {
         let err: PyErr = e.into();
         let _ = err
@@ -197,11 +212,16 @@ pub fn read_log(py: Python<'_>, path: PathBuf) -> PyResult<PyLogData> {
         err
     })?;
     if is_bin {
+        if compass.is_some() {
+            return Err(not_flight());
+        }
         let p = path.clone();
         let log = py
             .detach(move || log_input::read_path(&p))
             .map_err(BinLogError)?;
-        let metadata = header_dict(py, &log.header, &log.stats)?.unbind();
+        let metadata = header_dict(py, &log.header, &log.stats)?;
+        metadata.set_item("correction_undone", log.correction_undone)?;
+        let metadata = metadata.unbind();
         Ok(PyLogData {
             samples: log.samples,
             format: "log.bin",
@@ -210,9 +230,16 @@ pub fn read_log(py: Python<'_>, path: PathBuf) -> PyResult<PyLogData> {
         })
     } else {
         let p = path.clone();
+        let opts = magcal_io::input::ReadOptions {
+            compass,
+            ..Default::default()
+        };
         let input = py
-            .detach(move || magcal_io::input::read_for_calibration(&p))
+            .detach(move || magcal_io::input::read_for_calibration_with(&p, &opts))
             .map_err(crate::errors::IoError)?;
+        if compass.is_some() && !matches!(input, magcal_io::input::CalibrationInput::Flight(_)) {
+            return Err(not_flight());
+        }
         match input {
             magcal_io::input::CalibrationInput::Flight(f) => {
                 // The flight log's document (what was undone, the stored

@@ -24,6 +24,7 @@
 //! Long computations release the GIL (`Python::detach`); panics never reach
 //! Python as `PanicException` ([`errors::guarded`]).
 
+pub mod accel;
 pub mod blocks;
 pub mod calibration;
 pub mod cli_entry;
@@ -57,6 +58,8 @@ fn _magcal(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<calibration::PyUncertainty>()?;
     m.add_function(wrap_pyfunction!(calibration::calibrate, m)?)?;
     m.add_function(wrap_pyfunction!(calibration::calibrate_files, m)?)?;
+    m.add_class::<accel::PyAccelCalibration>()?;
+    m.add_function(wrap_pyfunction!(accel::calibrate_accel, m)?)?;
     m.add_function(wrap_pyfunction!(calibration::_calibration_from_json, m)?)?;
     m.add_class::<blocks::PyEllipsoidFit>()?;
     m.add_class::<blocks::PyNewtonOptions>()?;
