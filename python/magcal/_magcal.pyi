@@ -39,6 +39,8 @@ __all__ = [
     "Uncertainty",
     "calibrate",
     "calibrate_files",
+    "AccelCalibration",
+    "calibrate_accel",
     "_calibration_from_json",
     "_cli_main",
     "EllipsoidFit",
@@ -263,6 +265,7 @@ def calibrate(
     mag_unit: Optional[str] = None,
     turn_tilt: Optional[float] = None,
     gyro_unit: Optional[str] = None,
+    prior: Union[Calibration, _Path, None] = None,
 ) -> Calibration: ...
 def _cli_main(argv: Sequence[Union[str, os.PathLike[str]]]) -> int: ...
 def calibrate_files(
@@ -277,6 +280,7 @@ def calibrate_files(
     progress: Optional[Any] = None,
     turn_tilt: Optional[float] = None,
     gyro_unit: Optional[str] = None,
+    prior: Union[Calibration, _Path, None] = None,
 ) -> list[Union[Calibration, BaseException]]: ...
 
 @final

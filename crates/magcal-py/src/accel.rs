@@ -181,10 +181,13 @@ impl PyAccelCalibration {
     }
 }
 
+/// (N, 3) samples.
+type Rows = Vec<[f64; 3]>;
+
 /// Accelerometer samples from a file, as `magcal calibrate FILE --sensor
 /// accel` reads them: a CSV needs only `ax,ay,az` (and optionally
 /// `gx,gy,gz`); a log.bin or a flight log is read as for the magnetometer.
-fn read_accel(path: &std::path::Path) -> PyResult<(Vec<[f64; 3]>, Option<Vec<[f64; 3]>>)> {
+fn read_accel(path: &std::path::Path) -> PyResult<(Rows, Option<Rows>)> {
     use magcal_io::input::{Detected, detect, read_for_calibration};
     let mut head = Vec::new();
     {
@@ -271,7 +274,7 @@ pub fn calibrate_accel(
         } else {
             None
         };
-    let (a, gy): (Vec<[f64; 3]>, Option<Vec<[f64; 3]>>) = match path {
+    let (a, gy): (Rows, Option<Rows>) = match path {
         Some(p) => {
             if gyro.is_some_and(|g| !g.is_none()) {
                 return Err(PyValueError::new_err(

@@ -155,6 +155,16 @@ pub fn normalization_or(
 ///         measured from the data when ``time`` is given, else undetermined
 ///         (the gyro's rate is then not used). A unit the data contradict
 ///         raises DegenerateDataError. See ``Calibration.gyro``.
+///     prior: refine an earlier calibration, as ``magcal calibrate
+///         --prior cal.json``: a :class:`Calibration` or the path of its
+///         ``magcal.calibration/1`` JSON. The fit becomes the MAP estimate
+///         with it as the prior, weighted by its ``uncertainty.covariance``
+///         (or a stated default; docs/methods.md, "Refining an earlier
+///         calibration"); the document (``to_json()``) then has a
+///         ``prior`` section: how far each parameter group moved, in prior
+///         standard deviations. None (default): the plain fit (the CLI's
+///         ``--no-prior``). ``'log'`` (a flight log's stored calibration)
+///         is for :func:`calibrate_files`: arrays carry none.
 ///
 /// Returns:
 ///     Calibration: ``x_c = matrix @ (x - offset)``; its document
@@ -170,7 +180,7 @@ pub fn normalization_or(
 ///
 /// The GIL is released while the core works.
 #[pyfunction]
-#[pyo3(signature = (mag, *, accel=None, gyro=None, turns=None, time=None, method="auto", robust=None, normalization=None, bootstrap_runs=None, functional=None, hemisphere=None, mag_handedness=None, accel_convention=None, held_up=None, location=None, date=None, mag_unit=None, condense=None, turn_tilt=None, gyro_unit=None))]
+#[pyo3(signature = (mag, *, accel=None, gyro=None, turns=None, time=None, method="auto", robust=None, normalization=None, bootstrap_runs=None, functional=None, hemisphere=None, mag_handedness=None, accel_convention=None, held_up=None, location=None, date=None, mag_unit=None, condense=None, turn_tilt=None, gyro_unit=None, prior=None))]
 #[allow(clippy::too_many_arguments)]
 pub fn calibrate(
     py: Python<'_>,
@@ -194,9 +204,13 @@ pub fn calibrate(
     condense: Option<usize>,
     turn_tilt: Option<f64>,
     gyro_unit: Option<&str>,
+    prior: Option<&Bound<'_, PyAny>>,
 ) -> PyResult<PyCalibration> {
     let method = Method::parse(method).map_err(CoreError)?;
     let mut opts = options(robust, normalization, bootstrap_runs, functional)?;
+    opts.prior.prior = crate::prior_py::parse(prior)?
+        .resolve("the arrays", None)
+        .map_err(CoreError)?;
     let model = crate::conventions_py::prepare(
         &mut opts.conventions,
         hemisphere,
@@ -318,6 +332,11 @@ fn options(
 ///     method, robust, normalization, bootstrap_runs, functional,
 ///         turn_tilt, gyro_unit: as for :func:`calibrate` (a log.bin and
 ///         flight logs hold rad/s unless ``gyro_unit`` says otherwise).
+///     prior: as for :func:`calibrate`, the same prior for every file; or
+///         ``'log'``: each flight log's stored calibration (``magcal
+///         calibrate --prior log``; a file that is not a flight log, or
+///         whose compass was never calibrated, is refused with
+///         InvalidArgumentError).
 ///     errors: 'raise' (default): raise the first file's error (in the order
 ///         given) after all have run; 'return': put the exception in that
 ///         file's place in the list instead.
@@ -335,7 +354,7 @@ fn options(
 ///     OSError, LogFormatError, MagcalError: as :func:`read_log` and
 ///         :func:`calibrate`, for the first file that failed.
 #[pyfunction]
-#[pyo3(signature = (paths, *, method="auto", robust=None, normalization=None, bootstrap_runs=None, functional=None, errors="raise", progress=None, turn_tilt=None, gyro_unit=None))]
+#[pyo3(signature = (paths, *, method="auto", robust=None, normalization=None, bootstrap_runs=None, functional=None, errors="raise", progress=None, turn_tilt=None, gyro_unit=None, prior=None))]
 #[allow(clippy::too_many_arguments)]
 pub fn calibrate_files(
     py: Python<'_>,
@@ -349,7 +368,9 @@ pub fn calibrate_files(
     progress: Option<Bound<'_, PyAny>>,
     turn_tilt: Option<f64>,
     gyro_unit: Option<&str>,
+    prior: Option<&Bound<'_, PyAny>>,
 ) -> PyResult<Vec<Py<PyAny>>> {
+    let prior = crate::prior_py::parse(prior)?;
     if let Some(u) = gyro_unit {
         magcal_core::methods::gyro::GyroUnit::parse(u).map_err(CoreError)?;
     }
@@ -394,7 +415,7 @@ pub fn calibrate_files(
                     let flag = cancel.clone();
                     let r = magcal_core::interrupt::with_check(
                         move || flag.load(Ordering::Relaxed),
-                        || calibrate_source(src, method, &opts, gyro_unit),
+                        || calibrate_source(src, method, &opts, gyro_unit, &prior),
                     );
                     let n = done.fetch_add(1, Ordering::Relaxed) + 1;
                     if let Some((cb, tqdm)) = &progress {
@@ -524,6 +545,7 @@ fn calibrate_source(
     method: Method,
     opts: &Options,
     gyro_unit: Option<&str>,
+    prior: &crate::prior_py::PriorArg,
 ) -> Result<PyCalibration, FileFailure> {
     use magcal_io::input::{CalibrationInput, ReadOptions};
     use magcal_io::provenance::{SensorDoc, read_for_calibration_hashed, read_stream_hashed};
@@ -536,6 +558,13 @@ fn calibrate_source(
     let mut opts = opts.clone();
     // The unit was checked before the files were read.
     opts.gyro = gyro_options(gyro_unit, input.samples().kind).unwrap_or_default();
+    let flight = match &input {
+        CalibrationInput::Flight(f) => Some(f.as_ref()),
+        _ => None,
+    };
+    opts.prior.prior = prior
+        .resolve(&src.name, flight)
+        .map_err(|e| FileFailure::Calibrate(crate::errors::Failure::Core(e)))?;
     let opts = &opts;
     let mut cal = guarded(|| core_calibrate(method, &input.samples().input(), opts))
         .map_err(FileFailure::Calibrate)?;

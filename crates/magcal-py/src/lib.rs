@@ -34,6 +34,7 @@ pub mod errors;
 mod fmt;
 pub mod io;
 pub mod plotting;
+pub mod prior_py;
 pub mod sim;
 
 use pyo3::prelude::*;
