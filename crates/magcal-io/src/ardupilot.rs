@@ -56,6 +56,7 @@ use nalgebra::{Matrix3, Vector3};
 
 use crate::csv_input::Samples;
 use crate::dataflash::{DataFlashError, Message, Parser};
+use crate::dataflash_stream::StreamParser;
 use crate::flight::{
     CompassInstance, FlightFormat, FlightLog, Location, StoredCalibration, UndoneCorrection,
 };
@@ -413,12 +414,62 @@ pub fn civil_from_days(z: i64) -> (i32, u32, u32) {
 /// Days from 1970-01-01 to the GPS epoch 1980-01-06.
 const GPS_EPOCH_DAYS: i64 = 3657;
 
+/// The messages of a DataFlash log, in order: the in-memory [`Parser`] or
+/// the [`StreamParser`] of a stream (the same messages either way).
+trait Messages {
+    fn next_message(&mut self) -> Option<Result<Message<'_>, DataFlashError>>;
+    fn parse_stats(&self) -> crate::dataflash::ParseStats;
+}
+
+impl Messages for Parser<'_> {
+    fn next_message(&mut self) -> Option<Result<Message<'_>, DataFlashError>> {
+        self.next()
+    }
+    fn parse_stats(&self) -> crate::dataflash::ParseStats {
+        self.stats()
+    }
+}
+
+impl<R: std::io::Read> Messages for StreamParser<R> {
+    fn next_message(&mut self) -> Option<Result<Message<'_>, DataFlashError>> {
+        self.next()
+    }
+    fn parse_stats(&self) -> crate::dataflash::ParseStats {
+        self.stats()
+    }
+}
+
 /// Reads an ArduPilot DataFlash log held in memory.
 ///
 /// # Errors
 /// [`ArduPilotError`].
 pub fn read(data: &[u8], opts: &ReadOptions) -> Result<FlightLog, ArduPilotError> {
     let mut p = Parser::new(data)?;
+    read_messages(&mut p, opts)
+}
+
+/// Reads an ArduPilot DataFlash log from a stream (a file, a pipe,
+/// standard input) without holding its bytes: the
+/// [`StreamParser`](crate::dataflash_stream::StreamParser) yields the
+/// messages [`read`] would see, so the result is the same, bit for bit.
+/// What is kept is the records the result needs (each compass's `MAG`
+/// records and the IMU's, decoded), not the log.
+///
+/// # Errors
+/// The stream's read error (outer), or [`ArduPilotError`] (inner).
+pub fn read_from<R: std::io::Read>(
+    src: R,
+    opts: &ReadOptions,
+) -> std::io::Result<Result<FlightLog, ArduPilotError>> {
+    let mut p = StreamParser::new(src);
+    let r = read_messages(&mut p, opts);
+    match p.take_io_error() {
+        Some(e) => Err(e),
+        None => Ok(r),
+    }
+}
+
+fn read_messages<P: Messages>(p: &mut P, opts: &ReadOptions) -> Result<FlightLog, ArduPilotError> {
     let mut params: HashMap<String, f64> = HashMap::new();
     let mut snapshots: Vec<HashMap<String, f64>> = Vec::new();
     let mut snap_dirty = true;
@@ -433,7 +484,7 @@ pub fn read(data: &[u8], opts: &ReadOptions) -> Result<FlightLog, ArduPilotError
     let mut mults: HashMap<u8, f64> = HashMap::new();
     let mut mag_types: Vec<(u8, std::sync::Arc<crate::dataflash::Format>)> = Vec::new();
 
-    while let Some(m) = p.next() {
+    while let Some(m) = p.next_message() {
         let m = m?;
         match m.name() {
             "PARM" => {
@@ -532,7 +583,7 @@ pub fn read(data: &[u8], opts: &ReadOptions) -> Result<FlightLog, ArduPilotError
             }
         }
     }
-    let stats = p.stats();
+    let stats = p.parse_stats();
 
     // Units: with FMTU, MagX must be gauss × a multiplier.
     let mut to_mg = 1.0;

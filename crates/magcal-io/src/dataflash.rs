@@ -129,7 +129,7 @@ pub struct Format {
 }
 
 impl Format {
-    fn new(
+    pub(crate) fn new(
         offset: usize,
         type_id: u8,
         length: usize,

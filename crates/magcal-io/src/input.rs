@@ -231,15 +231,15 @@ pub fn read_stream<R: Read>(mut r: R, opts: &ReadOptions) -> Result<CalibrationI
             CalibrationInput::Csv(crate::csv_stream::read_reduced(whole, opts.max_blocks)?)
         }
         Detected::DataFlash => {
-            let mut data = Vec::new();
-            whole.read_to_end(&mut data).map_err(|source| Error::Open {
-                path: "-".into(),
-                source,
-            })?;
+            // Streamed: the log's bytes are not held (crate::dataflash_stream).
             let o = crate::ardupilot::ReadOptions {
                 compass: opts.compass,
             };
-            CalibrationInput::Flight(Box::new(crate::ardupilot::read(&data, &o)?))
+            let log = crate::ardupilot::read_from(whole, &o).map_err(|source| Error::Open {
+                path: "-".into(),
+                source,
+            })??;
+            CalibrationInput::Flight(Box::new(log))
         }
         Detected::ULog => {
             let mut data = Vec::new();

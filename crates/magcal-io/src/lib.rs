@@ -32,6 +32,7 @@ pub mod codes;
 pub mod csv_input;
 pub mod csv_stream;
 pub mod dataflash;
+pub mod dataflash_stream;
 pub mod error;
 pub mod flight;
 pub mod input;
