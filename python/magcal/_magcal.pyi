@@ -39,6 +39,8 @@ __all__ = [
     "Uncertainty",
     "calibrate",
     "calibrate_files",
+    "AccelCalibration",
+    "calibrate_accel",
     "_calibration_from_json",
     "_cli_main",
     "EllipsoidFit",
@@ -263,6 +265,7 @@ def calibrate(
     mag_unit: Optional[str] = None,
     turn_tilt: Optional[float] = None,
     gyro_unit: Optional[str] = None,
+    prior: Union[Calibration, _Path, None] = None,
 ) -> Calibration: ...
 def _cli_main(argv: Sequence[Union[str, os.PathLike[str]]]) -> int: ...
 def calibrate_files(
@@ -277,7 +280,53 @@ def calibrate_files(
     progress: Optional[Any] = None,
     turn_tilt: Optional[float] = None,
     gyro_unit: Optional[str] = None,
+    prior: Union[Calibration, _Path, None] = None,
 ) -> list[Union[Calibration, BaseException]]: ...
+
+@final
+class AccelCalibration:
+    """An accelerometer calibration: ``a_c = matrix @ (a - offset)``."""
+
+    @property
+    def model(self) -> str: ...
+    @property
+    def offset(self) -> _F64Array: ...
+    @property
+    def matrix(self) -> _F64Array: ...
+    @property
+    def offset_sigma(self) -> _F64Array: ...
+    @property
+    def matrix_sigma(self) -> _F64Array: ...
+    @property
+    def gravity(self) -> float: ...
+    @property
+    def noise(self) -> float: ...
+    @property
+    def orientations(self) -> int: ...
+    @property
+    def dof(self) -> int: ...
+    @property
+    def residual_rms(self) -> float: ...
+    @property
+    def chi2_per_dof(self) -> Optional[float]: ...
+    @property
+    def supported(self) -> str: ...
+    @property
+    def warnings(self) -> list[str]: ...
+    @property
+    def poses(self) -> list[dict[str, Any]]: ...
+    def apply(self, a: _ArrayLike) -> _F64Array: ...
+    def export(self, fmt: str, *, imu: int = 0, device_id: Optional[int] = None) -> str: ...
+
+def calibrate_accel(
+    accel: Union[_ArrayLike, _Path],
+    *,
+    gyro: Optional[_ArrayLike] = None,
+    model: str = "auto",
+    gravity: Optional[float] = None,
+    noise: Optional[float] = None,
+    window: Optional[int] = None,
+) -> AccelCalibration: ...
 
 # ---------------------------------------------------------------------------
 # Building blocks
@@ -509,7 +558,7 @@ class LogData:
     def metadata(self) -> dict[str, Any]: ...
     def __len__(self) -> int: ...
 
-def read_log(path: _Path) -> LogData: ...
+def read_log(path: _Path, *, compass: Optional[int] = None) -> LogData: ...
 
 @final
 class Truth:
