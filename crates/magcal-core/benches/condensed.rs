@@ -4,6 +4,9 @@
 //! `magcal_core::condense` as Python's `magcal.calibrate` does
 //! (docs/performance.md, "Arrays at the speed of logs"). `condense` alone
 //! is timed too.
+//!
+//! `cargo bench -p magcal-core --bench condensed` (about two minutes on an
+//! idle 2-core machine once built).
 
 use criterion::{BenchmarkId, Criterion, criterion_group, criterion_main};
 use magcal_core::Method;
@@ -11,6 +14,7 @@ use magcal_core::condense::{CondenseOptions, condense};
 use magcal_core::methods::{Input, Options, calibrate};
 use magcal_core::simulate::{SimConfig, simulate};
 use std::hint::black_box;
+use std::time::Duration;
 
 fn bench(c: &mut Criterion) {
     let total = 1_000_000;
@@ -31,7 +35,11 @@ fn bench(c: &mut Criterion) {
     let copts = CondenseOptions::default();
     let opts = Options::default();
     let mut group = c.benchmark_group("condensed_1000000");
+    // Ten samples of each, one second of warm-up: the whole bench (nine
+    // functions of up to about a second each) stays within three minutes.
     group.sample_size(10);
+    group.warm_up_time(Duration::from_secs(1));
+    group.measurement_time(Duration::from_secs(6));
     group.bench_function(BenchmarkId::from_parameter("condense"), |b| {
         b.iter(|| condense(black_box(&input), &copts).unwrap())
     });

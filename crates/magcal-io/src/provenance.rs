@@ -242,6 +242,9 @@ pub fn read_for_calibration_hashed(
     }
 }
 
+/// Rows of samples hashed per `update` by [`samples_hash`].
+const HASH_CHUNK_ROWS: usize = 1024;
+
 /// The SHA-256 of samples given as arrays ([`InputHash::of`] `"samples"`).
 pub fn samples_hash(
     mag: &[[f64; 3]],
@@ -254,10 +257,15 @@ pub fn samples_hash(
         let Some(rows) = rows else { continue };
         hasher.update(tag.as_bytes());
         bytes += tag.len() as u64;
-        for r in rows {
-            for v in r {
-                hasher.update(v.to_le_bytes());
+        // The same bytes as one `update` per value, in chunks (an `update`
+        // per 8 bytes cost more than the hash itself on 10⁶ samples).
+        let mut buf = Vec::with_capacity(24 * HASH_CHUNK_ROWS);
+        for chunk in rows.chunks(HASH_CHUNK_ROWS) {
+            buf.clear();
+            for v in chunk.iter().flatten() {
+                buf.extend_from_slice(&v.to_le_bytes());
             }
+            hasher.update(&buf);
         }
         bytes += 24 * rows.len() as u64;
     }
@@ -334,5 +342,29 @@ mod tests {
         assert_ne!(b.sha256, c.sha256);
         assert_eq!(a, samples_hash(&[[1.0, 2.0, 3.0]], None, None));
         assert_eq!(a.sha256.len(), 64);
+    }
+
+    #[test]
+    fn chunked_sample_hash_is_the_hash_of_every_value_in_order() {
+        // More rows than a chunk, not a multiple of it: the same bytes as
+        // one update per value (the hash of earlier versions).
+        let m: Vec<[f64; 3]> = (0..2 * HASH_CHUNK_ROWS + 7)
+            .map(|i| [i as f64, -(i as f64) / 3.0, 1e-3 * i as f64])
+            .collect();
+        let mut h = Sha256::new();
+        for (tag, rows) in [("mag", &m), ("accel", &m)] {
+            h.update(tag.as_bytes());
+            for v in rows.iter().flatten() {
+                h.update(v.to_le_bytes());
+            }
+        }
+        let got = samples_hash(&m, Some(&m), None);
+        assert_eq!(got.sha256, hex(&h.finalize()));
+        assert_eq!(got.bytes, 3 + 5 + 2 * 24 * m.len() as u64);
+        // One pinned value, so that a change of the bytes hashed shows.
+        assert_eq!(
+            samples_hash(&[[1.0, 2.0, 3.0]], None, None).sha256,
+            "7c672fa89db8a863dd36d1d66ef42f5ff396c1cd3e1e8bdbe3646ccb23dde225"
+        );
     }
 }

@@ -253,6 +253,9 @@ pub fn turns(obj: &Bound<'_, PyAny>, name: &str) -> PyResult<Vec<Option<Axis>>> 
             "{name} must be a sequence with one label per sample ('x', 'y', 'z' or ''), not a single string"
         )));
     }
+    if let Some(out) = unicode_array_turns(obj, name)? {
+        return Ok(out);
+    }
     let iter = obj.try_iter().map_err(|_| {
         PyTypeError::new_err(format!(
             "{name} must be a sequence with one label per sample ('x', 'y', 'z' or ''), got {}",
@@ -306,6 +309,57 @@ pub fn opt_turns(
         Some(o) if !o.is_none() => Ok(Some(turns(o, name)?)),
         _ => Ok(None),
     }
+}
+
+/// The labels of a one-dimensional NumPy unicode array (dtype kind `U`,
+/// what `magcal.simulate` returns and `np.array(["x", ...])` makes), read
+/// from its buffer of UCS-4 code points: the same labels and errors as
+/// iterating it, without one Python string per sample (10⁶ of them cost
+/// more than condensing and calibrating the samples). `None` for anything
+/// else (lists, object arrays, bytes), which [`turns`] iterates.
+fn unicode_array_turns(obj: &Bound<'_, PyAny>, name: &str) -> PyResult<Option<Vec<Option<Axis>>>> {
+    let Ok(dtype) = obj.getattr("dtype") else {
+        return Ok(None);
+    };
+    let is_unicode = dtype
+        .getattr("kind")
+        .and_then(|k| k.extract::<String>())
+        .is_ok_and(|k| k == "U");
+    let one_dim = obj
+        .getattr("ndim")
+        .and_then(|d| d.extract::<usize>())
+        .is_ok_and(|d| d == 1);
+    if !is_unicode || !one_dim {
+        return Ok(None);
+    }
+    let item = dtype.getattr("itemsize")?.extract::<usize>()?;
+    // Native byte order (`<U` on every platform magcal is built for).
+    let order = dtype.getattr("byteorder")?.extract::<String>()?;
+    if item == 0 || item % 4 != 0 || !(order == "=" || order == "<" || order == "|") {
+        return Ok(None);
+    }
+    let bytes = obj.call_method0("tobytes")?;
+    let bytes = bytes.cast::<PyBytes>()?.as_bytes();
+    let mut out = Vec::with_capacity(bytes.len() / item);
+    let mut text = String::new();
+    for (i, cell) in bytes.chunks_exact(item).enumerate() {
+        text.clear();
+        for cp in cell.chunks_exact(4) {
+            let c = u32::from_le_bytes([cp[0], cp[1], cp[2], cp[3]]);
+            text.push(char::from_u32(c).unwrap_or(char::REPLACEMENT_CHARACTER));
+        }
+        // NumPy pads with NUL and drops the trailing NULs on access.
+        text.truncate(text.trim_end_matches('\0').len());
+        match Axis::parse_label(&text) {
+            Ok(a) => out.push(a),
+            Err(bad) => {
+                return Err(PyValueError::new_err(format!(
+                    "{name}[{i}] is '{bad}': a turn label is 'x', 'y', 'z' or '' (not in a turn)"
+                )));
+            }
+        }
+    }
+    Ok(Some(out))
 }
 
 /// Turn labels as a NumPy array of dtype `<U1` (`''` outside the turns).
