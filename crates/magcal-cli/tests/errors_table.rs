@@ -269,6 +269,22 @@ fn case(n: &str, dir: &Path) -> (Outcome, PathBuf) {
             r[1] = "0.01,0.2,two,0.3,0,0,1,0,0,0,z".into();
             run(csv("word.csv", csv_of(&header, &r)), &[])
         }
+        "a cell that is not UTF-8 (Latin-1 text)" => {
+            let mut text = csv_of(&header, &rows).into_bytes();
+            // Line 3's first cell gets a Latin-1 degree sign (0xB0).
+            let at = text
+                .iter()
+                .enumerate()
+                .filter(|(_, b)| **b == b'\n')
+                .nth(1)
+                .unwrap()
+                .0
+                + 1;
+            text.insert(at, 0xB0);
+            let path = dir.join("latin1.csv");
+            std::fs::write(&path, text).unwrap();
+            run(path, &[])
+        }
         "NaN in mx" | "NaN in my" | "NaN in mz" | "inf in mx" | "-inf in my" | "infinity in mz" => {
             let (value, channel) = n.split_once(" in ").unwrap();
             let col = 1 + ["mx", "my", "mz"]

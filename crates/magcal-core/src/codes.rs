@@ -379,6 +379,7 @@ pub const ERROR_CODES: &[ErrorRule] = &[
     e("E107-csv-non-finite-mag", "NonFiniteMag", ""),
     e("E108-csv-ragged-row", "RaggedRow", ""),
     e("E109-csv-unreadable", "Csv", ""),
+    e("E110-csv-not-utf8", "NotUtf8", ""),
     e("E201-log-not-a-log", "NotALog", ""),
     e("E202-log-truncated-header", "TruncatedHeader", ""),
     e("E203-log-unsupported-version", "UnsupportedVersion", ""),

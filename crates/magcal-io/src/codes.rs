@@ -113,7 +113,7 @@ mod tests {
         let e: Error = crate::csv_input::read(&[b'm', b'x', 0xFF, b'\n'][..])
             .unwrap_err()
             .into();
-        assert_eq!(e.code(), "E109-csv-unreadable");
+        assert_eq!(e.code(), "E110-csv-not-utf8");
     }
 
     #[test]

@@ -59,6 +59,18 @@ pub enum InputError {
     #[error("{0}")]
     Csv(csv::Error),
 
+    /// A field is not UTF-8 text (a binary file, or text saved in another
+    /// encoding such as Latin-1).
+    #[error(
+        "line {line}: field {field} is not UTF-8 text: save the file as UTF-8 (or plain ASCII) text; a binary file is not a CSV"
+    )]
+    NotUtf8 {
+        /// Line in the file (1-based).
+        line: u64,
+        /// The field (1-based) holding the bad bytes.
+        field: u64,
+    },
+
     /// A row has a different number of fields than the header.
     #[error(
         "line {line}: {found} fields where the header row has {expected}: every row needs one field per column (leave a field empty, not out)"
@@ -340,6 +352,10 @@ impl<'a> LineIndex<'a> {
                 line: self.line(pos.as_ref()),
                 expected: *expected_len,
                 found: *len,
+            },
+            csv::ErrorKind::Utf8 { pos, err } => InputError::NotUtf8 {
+                line: self.line(pos.as_ref()),
+                field: err.field() as u64 + 1,
             },
             _ => InputError::Csv(err),
         }

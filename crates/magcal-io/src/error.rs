@@ -127,7 +127,10 @@ mod tests {
     #[test]
     fn csv_layer_error_has_no_duplicate_source() {
         let e = crate::csv_input::read(&[b'm', b'x', 0xFF, b'\n'][..]).unwrap_err();
-        assert!(matches!(e, InputError::Csv(_)), "{e:?}");
+        assert!(
+            matches!(e, InputError::NotUtf8 { line: 1, field: 1 }),
+            "{e:?}"
+        );
         assert!(std::error::Error::source(&e).is_none());
         let e: Error = e.into();
         assert!(

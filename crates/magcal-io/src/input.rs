@@ -89,14 +89,24 @@ pub fn detect(head: &[u8]) -> Detected {
     }
 }
 
-/// No NUL byte, and valid UTF-8 except possibly a character cut at the end.
+/// No NUL byte, and valid UTF-8 except possibly a character cut at the
+/// end — or text in another 8-bit encoding (Latin-1, say): at least 95 %
+/// printable ASCII, so that the CSV reader names the line that is not
+/// UTF-8 instead of calling the file an unknown binary format.
 fn looks_like_text(head: &[u8]) -> bool {
     if head.contains(&0) {
         return false;
     }
     match std::str::from_utf8(head) {
         Ok(_) => true,
-        Err(e) => e.error_len().is_none(),
+        Err(e) if e.error_len().is_none() => true,
+        Err(_) => {
+            let ascii = head
+                .iter()
+                .filter(|b| b.is_ascii_graphic() || b.is_ascii_whitespace())
+                .count();
+            ascii * 20 >= head.len() * 19
+        }
     }
 }
 

@@ -562,6 +562,12 @@ impl From<CsvError> for PyErr {
                     ("line", Detail::Int(line)),
                 ],
             ),
+            InputError::NotUtf8 { line, field } => make_err(
+                Class::LogFormat,
+                "NotUtf8",
+                msg,
+                vec![("line", Detail::Int(line)), ("field", Detail::Int(field))],
+            ),
             InputError::NoHeader => make_err(Class::LogFormat, "NoHeader", msg, vec![]),
             InputError::NoDataRows { header_line } => make_err(
                 Class::Insufficient,
