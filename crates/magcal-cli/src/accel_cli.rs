@@ -234,6 +234,10 @@ pub fn pose_options(args: &CalibrateArgs) -> Result<PoseOptions> {
         gravity: args.gravity,
         noise: args.accel_noise,
         window: args.pose_window,
+        gyro_to_rad: args.gyro_unit.map(|u| match u {
+            crate::cli::GyroUnitArg::RadPerS => 1.0,
+            crate::cli::GyroUnitArg::DegPerS => std::f64::consts::PI / 180.0,
+        }),
         ..PoseOptions::default()
     })
 }

@@ -74,18 +74,30 @@ fn face(reading: &str) -> String {
     magcal_core::accel_cal::FACES[i].to_string()
 }
 
-/// With the recorded gyro (deg/s, biased by about 4.5 deg/s at rest) no
-/// window passes the pose detector's rate limit (0.1 in the gyro's unit,
-/// `PoseOptions::max_gyro_rate`, on the biased rate): the still record is
-/// refused as having no pose, naming all six orientations. A detector that
-/// removed the gyro's bias would find the three poses of the test above,
-/// which this one would then become.
+/// With the recorded gyro (deg/s, biased by about 4.5 deg/s at rest) the
+/// still record gives the same three poses as without it: the pose
+/// detector measures the rate about the gyro's bias (the median window
+/// mean where the accelerometer is steady), and with the unit undeclared
+/// compares it with the typical window's rate; declared as deg/s, with
+/// 0.1 rad/s. (Before the bias was removed, no window passed: "only 0
+/// distinct static poses".)
 #[test]
-fn with_its_biased_gyro_the_still_record_has_no_pose() {
+fn with_its_biased_gyro_the_still_record_gives_the_same_three_poses() {
     let (code, err) = calibrate(&fixture());
     assert_eq!(code, Some(1), "{err}");
-    assert!(err.contains("only 0 distinct static poses"), "{err}");
-    for f in magcal_core::accel_cal::FACES {
-        assert!(err.contains(&format!("no pose with {f}")), "{f}: {err}");
+    assert!(err.contains("only 3 distinct static poses"), "{err}");
+    for missing in ["ax ≈ +g", "ay ≈ −g", "az ≈ +g"] {
+        assert!(
+            err.contains(&format!("no pose with {}", face(missing))),
+            "{missing}: {err}"
+        );
     }
+    let out = cargo_bin_cmd!("magcal")
+        .args(["calibrate", "--sensor", "accel", "--gyro-unit", "deg/s"])
+        .arg(fixture())
+        .output()
+        .expect("magcal runs");
+    let err = String::from_utf8(out.stderr).unwrap();
+    assert_eq!(out.status.code(), Some(1), "{err}");
+    assert!(err.contains("only 3 distinct static poses"), "{err}");
 }

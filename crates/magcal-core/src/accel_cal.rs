@@ -9,8 +9,9 @@
 //!    spread of every axis at most [`PoseOptions::steady_factor`] times the
 //!    accelerometer's noise (given, or the 10th percentile of the windows'
 //!    spread) and at most [`PoseOptions::max_spread`] of `|a|`, and, with
-//!    a gyro, a mean rate at most
-//!    [`PoseOptions::max_gyro_rate`]. Consecutive steady windows with the
+//!    a gyro, a mean rate about the gyro's bias at most
+//!    [`PoseOptions::max_gyro_rate`] (or, with the gyro's unit unknown, a
+//!    multiple of the typical window's rate: [`PoseOptions::gyro_to_rad`]). Consecutive steady windows with the
 //!    same mean form one pose; each pose is averaged.
 //! 2. Poses whose directions are within [`PoseOptions::cluster_deg`] are
 //!    one *orientation* (a pose repeated does not add an equation).
@@ -122,9 +123,18 @@ pub struct PoseOptions {
     /// axis), in its unit; `None`: the 10th percentile of the windows'
     /// largest axis deviation.
     pub noise: Option<f64>,
-    /// With a gyro, a steady window's mean rate is at most this, in the
-    /// gyro's unit.
+    /// With a gyro whose unit is known ([`PoseOptions::gyro_to_rad`]), a
+    /// steady window's mean rate about the gyro's bias is at most this, in
+    /// rad/s. The bias is the per-axis median of the window means over the
+    /// windows the accelerometer finds steady (a MEMS gyro at rest reads a
+    /// few deg/s).
     pub max_gyro_rate: f64,
+    /// rad/s per unit of the gyro (1 for rad/s, π/180 for deg/s); `None`
+    /// when the unit is not known: a steady window's rate about the bias
+    /// is then at most [`PoseOptions::steady_factor`] times the 10th
+    /// percentile of the windows' rates (unit-free, as the accelerometer's
+    /// noise).
+    pub gyro_to_rad: Option<f64>,
     /// Poses whose directions are within this many degrees are one
     /// orientation.
     pub cluster_deg: f64,
@@ -144,6 +154,7 @@ impl Default for PoseOptions {
             max_spread: 0.02,
             noise: None,
             max_gyro_rate: 0.1,
+            gyro_to_rad: None,
             cluster_deg: 10.0,
             gravity: None,
             model: AccelModel::Auto,
@@ -294,18 +305,15 @@ pub fn detect_poses(
         sd: Vector3<f64>,
         rate: f64,
     }
-    let wins: Vec<Win> = (0..nw)
+    let mut wins: Vec<Win> = (0..nw)
         .map(|k| {
             let s = &accel[k * w..(k + 1) * w];
             let (mean, sd) = mean_sd(s);
-            let rate = gyro.map_or(0.0, |g| {
-                g[k * w..(k + 1) * w]
-                    .iter()
-                    .map(|r| Vector3::from(*r).norm())
-                    .sum::<f64>()
-                    / w as f64
-            });
-            Win { mean, sd, rate }
+            Win {
+                mean,
+                sd,
+                rate: 0.0,
+            }
         })
         .collect();
     let noise = match opts.noise {
@@ -322,11 +330,56 @@ pub fn detect_poses(
             sds[sds.len() / 10].max(1e-9 * scale.max(f64::MIN_POSITIVE))
         }
     };
-    let steady = |x: &Win| {
-        x.sd.max() <= opts.steady_factor * noise
-            && x.sd.max() <= opts.max_spread * x.mean.norm()
-            && x.rate <= opts.max_gyro_rate
+    let accel_steady = |x: &Win| {
+        x.sd.max() <= opts.steady_factor * noise && x.sd.max() <= opts.max_spread * x.mean.norm()
     };
+    let mut max_rate = f64::INFINITY;
+    if let Some(g) = gyro {
+        // The gyro's bias: the per-axis median of the window means where
+        // the accelerometer is steady (all windows when none is).
+        let means: Vec<Vector3<f64>> = (0..nw)
+            .map(|k| {
+                g[k * w..(k + 1) * w]
+                    .iter()
+                    .map(|r| Vector3::from(*r))
+                    .sum::<Vector3<f64>>()
+                    / w as f64
+            })
+            .collect();
+        let still: Vec<usize> = (0..nw).filter(|&k| accel_steady(&wins[k])).collect();
+        let pick: Vec<usize> = if still.is_empty() {
+            (0..nw).collect()
+        } else {
+            still
+        };
+        let mut bias = Vector3::zeros();
+        for axis in 0..3 {
+            let mut v: Vec<f64> = pick.iter().map(|&k| means[k][axis]).collect();
+            v.sort_by(f64::total_cmp);
+            bias[axis] = v[v.len() / 2];
+        }
+        for (k, win) in wins.iter_mut().enumerate() {
+            win.rate = g[k * w..(k + 1) * w]
+                .iter()
+                .map(|r| (Vector3::from(*r) - bias).norm())
+                .sum::<f64>()
+                / w as f64;
+        }
+        max_rate = match opts.gyro_to_rad {
+            Some(to_rad) if to_rad.is_finite() && to_rad > 0.0 => opts.max_gyro_rate / to_rad,
+            Some(to_rad) => {
+                return Err(Error::InvalidArgument(format!(
+                    "the gyro's unit must be a positive number of rad/s, not {to_rad}"
+                )));
+            }
+            None => {
+                let mut r: Vec<f64> = wins.iter().map(|x| x.rate).collect();
+                r.sort_by(f64::total_cmp);
+                opts.steady_factor * r[r.len() / 10]
+            }
+        };
+    }
+    let steady = |x: &Win| accel_steady(x) && x.rate <= max_rate;
     let mut poses = Vec::new();
     let mut run: Vec<usize> = Vec::new();
     let flush = |run: &mut Vec<usize>, poses: &mut Vec<Pose>| {

@@ -362,6 +362,77 @@ fn a_turning_gyro_vetoes_a_pose() {
     ));
 }
 
+/// A MEMS gyro at rest reads its bias (here 4.5, −2 and 1 deg/s) plus
+/// noise (0.1 deg/s): the rate is measured about the bias, so the still
+/// poses are found — with the unit declared (deg/s, against 0.1 rad/s) and
+/// without (against the typical window's rate) — and the pose the gyro
+/// sees turning (30 deg/s) is still vetoed.
+#[test]
+fn a_biased_gyro_in_deg_s_finds_the_still_poses() {
+    let sim = simulate_poses(
+        &twelve(),
+        true_offset(),
+        true_symmetric(),
+        STANDARD_GRAVITY,
+        NOISE,
+        HOLD,
+        MOVES,
+        7,
+    )
+    .unwrap();
+    let mut state = 12345u64;
+    let mut noise = || {
+        // A sum of 12 uniforms: near-normal, σ = 1.
+        (0..12)
+            .map(|_| {
+                state = state
+                    .wrapping_mul(6364136223846793005)
+                    .wrapping_add(1442695040888963407);
+                (state >> 11) as f64 / (1u64 << 53) as f64
+            })
+            .sum::<f64>()
+            - 6.0
+    };
+    let gyro: Vec<[f64; 3]> = (0..sim.accel.len())
+        .map(|i| {
+            let turn = if i < HOLD { 30.0 } else { 0.0 };
+            [
+                4.5 + 0.1 * noise(),
+                -2.0 + 0.1 * noise(),
+                1.0 + turn + 0.1 * noise(),
+            ]
+        })
+        .collect();
+    for to_rad in [None, Some(std::f64::consts::PI / 180.0)] {
+        let opts = PoseOptions {
+            gyro_to_rad: to_rad,
+            ..PoseOptions::default()
+        };
+        let (poses, _) =
+            magcal_core::accel_cal::detect_poses(&sim.accel, Some(&gyro), &opts).unwrap();
+        assert_eq!(poses.len(), 11, "{to_rad:?}");
+        assert!(poses.iter().all(|p| p.start >= HOLD), "{to_rad:?}");
+    }
+    // Declared (wrongly) as rad/s, the 0.1 of noise per axis is 0.1 rad/s:
+    // the windows' rate about the bias (about 0.16) is above the 0.1 rad/s
+    // limit and no pose is steady — a refusal, not a number.
+    let opts = PoseOptions {
+        gyro_to_rad: Some(1.0),
+        ..PoseOptions::default()
+    };
+    let (poses, _) = magcal_core::accel_cal::detect_poses(&sim.accel, Some(&gyro), &opts).unwrap();
+    assert!(poses.is_empty(), "{}", poses.len());
+    // A unit that is not a positive number is refused.
+    let opts = PoseOptions {
+        gyro_to_rad: Some(0.0),
+        ..PoseOptions::default()
+    };
+    assert!(matches!(
+        magcal_core::accel_cal::detect_poses(&sim.accel, Some(&gyro), &opts),
+        Err(Error::InvalidArgument(_))
+    ));
+}
+
 #[test]
 fn a_record_without_static_poses_names_all_six_faces() {
     // Pure motion: poses of one sample, each followed by motion.
