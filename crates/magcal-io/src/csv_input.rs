@@ -410,6 +410,20 @@ pub(crate) fn parse_chunk(
         None => return Err(InputError::NoHeader),
     };
     let header_line = lines.line(header.position());
+    // A byte-order mark is not part of the first name, also where the
+    // header row follows comment lines (the csv crate strips one only at
+    // the very start of the input).
+    let header: csv::StringRecord = header
+        .iter()
+        .enumerate()
+        .map(|(i, f)| {
+            if i == 0 {
+                f.trim_start_matches('\u{feff}')
+            } else {
+                f
+            }
+        })
+        .collect();
     // A first row of numbers is data, not a header.
     if header
         .iter()
@@ -630,6 +644,25 @@ T , MX,my,mz,ax,ay,az,gx,gy,gz,turn,qw,qx
 
         let err = read_str("a,b\n").unwrap_err();
         assert!(err.to_string().contains("columns mx, my, mz"), "{err}");
+    }
+
+    /// A byte-order mark before a header row that follows comments (found
+    /// by the csv fuzz target): names read, a row of numbers is no header
+    /// — the same as the streamed reader.
+    #[test]
+    fn a_bom_after_comments_is_not_part_of_the_header() {
+        let s = read_str("# c\n\u{feff}mx,my,mz\n1,2,3\n").unwrap();
+        assert_eq!(s.mag, vec![[1.0, 2.0, 3.0]]);
+        assert!(matches!(
+            read_str("# c\n\u{feff}0.06,1,2\n1,2,3\n"),
+            Err(InputError::NoHeader)
+        ));
+        let text = "# c\n\u{feff}0.06,1,2\n1,2,3\n";
+        let streamed = crate::csv_stream::read_reduced_with(text.as_bytes(), 1 << 20, 7);
+        assert!(
+            matches!(streamed, Err(InputError::NoHeader)),
+            "{streamed:?}"
+        );
     }
 
     #[test]
