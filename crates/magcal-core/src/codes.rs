@@ -294,6 +294,11 @@ pub const WARNING_CODES: &[WarningRule] = &[
         Severity::Info,
         &["records a motor compensation"],
     ),
+    w(
+        "W107-flight-non-finite-samples",
+        Severity::Warning,
+        &["magnetometer readings are not finite"],
+    ),
 ];
 
 /// An error rule: the error whose variant is `kind` (and whose message

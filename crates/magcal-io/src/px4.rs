@@ -509,6 +509,7 @@ pub fn read_parsed(
     };
     let (mut accel, mut gyro, mut time) = (Vec::new(), Vec::new(), Vec::new());
     let mut dropped = 0usize;
+    let mut non_finite = 0usize;
     for i in 0..ts.len() {
         let v = [c[0][i], c[1][i], c[2][i]];
         let ai = match &imu {
@@ -528,6 +529,10 @@ pub fn read_parsed(
             }
             None => v,
         };
+        if !raw.iter().all(|x| x.is_finite()) {
+            non_finite += 1;
+            continue;
+        }
         s.mag.push(raw);
         s.lines.push(i as u64 + 1);
         time.push(ts[i] as f64 * 1e-6);
@@ -535,6 +540,12 @@ pub fn read_parsed(
             accel.push(a);
             gyro.push(g);
         }
+    }
+    if non_finite > 0 {
+        warnings.push(format!(
+            "{non_finite} of {name} {instance}'s {} magnetometer readings are not finite (NaN or infinite, logged or after undoing the correction) and were left out",
+            ts.len()
+        ));
     }
     if dropped > 0 {
         warnings.push(format!(
