@@ -665,6 +665,21 @@ T , MX,my,mz,ax,ay,az,gx,gy,gz,turn,qw,qx
         );
     }
 
+    /// A byte-order mark at the start of a later line (files joined with
+    /// `cat`) makes that line no comment, read whole or streamed (found by
+    /// the csv fuzz target).
+    #[test]
+    fn a_bom_starting_a_later_line_is_part_of_it_whole_and_streamed() {
+        let text = "# a\n\u{feff}# b\nmx,my,mz\n1,2,3\n";
+        let whole = read_str(text);
+        let streamed = crate::csv_stream::read_reduced_with(text.as_bytes(), 1 << 20, 7);
+        assert_eq!(
+            whole.as_ref().map_err(ToString::to_string),
+            streamed.as_ref().map_err(ToString::to_string)
+        );
+        assert!(whole.is_err(), "{whole:?}");
+    }
+
     #[test]
     fn empty_file() {
         assert!(matches!(read_str(""), Err(InputError::NoHeader)));

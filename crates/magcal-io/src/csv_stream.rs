@@ -69,11 +69,23 @@ fn fill<R: BufRead>(r: &mut R, buf: &mut Vec<u8>, chunk: usize) -> Result<(u64, 
 
 /// The header row (the first line that is neither blank nor a comment)
 /// of `bytes`, with its newline; `None` when there is none yet.
-fn header_row(bytes: &[u8]) -> Option<Vec<u8>> {
-    let line = bytes.split_inclusive(|b| *b == b'\n').find(|l| {
-        let t = l.strip_prefix(b"\xEF\xBB\xBF").unwrap_or(l).trim_ascii();
-        !t.is_empty() && t[0] != b'#'
-    })?;
+/// `at_start`: `bytes` begin the input, where a byte-order mark is not part
+/// of the first line (elsewhere it is, as for the csv crate: a line
+/// starting with one is not a comment).
+fn header_row(bytes: &[u8], at_start: bool) -> Option<Vec<u8>> {
+    let line = bytes
+        .split_inclusive(|b| *b == b'\n')
+        .enumerate()
+        .find(|(i, l)| {
+            let l = if *i == 0 && at_start {
+                l.strip_prefix(b"\xEF\xBB\xBF").unwrap_or(l)
+            } else {
+                l
+            };
+            let t = l.trim_ascii();
+            !t.is_empty() && t[0] != b'#'
+        })?
+        .1;
     let mut h = line.to_vec();
     if !h.ends_with(b"\n") {
         h.push(b'\n');
@@ -207,14 +219,24 @@ pub fn read_reduced_with<R: Read>(
     let mut lines = 0u64;
     let mut eof;
     let mut header_line = 0;
+    let mut first_at_start;
     let s0 = loop {
         first.clear();
-        let before = lines;
+        let mut before = lines;
+        first_at_start = before == 0;
+        if !first_at_start {
+            // The csv crate strips a byte-order mark at the start of what it
+            // parses; later in the input it is part of the line (a line
+            // starting with one is not a comment), as in the whole read. A
+            // blank line (skipped) keeps it off the start.
+            first.push(b'\n');
+            before -= 1;
+        }
         let (n, end) = fill(&mut r, &mut first, chunk_bytes)?;
         lines += n;
         eof = end;
         match parse_chunk(&first, true, before) {
-            Err(InputError::NoHeader) if !eof && header_row(&first).is_none() => {}
+            Err(InputError::NoHeader) if !eof && header_row(&first, first_at_start).is_none() => {}
             Err(InputError::NoDataRows { header_line: h }) if !eof => {
                 header_line = h;
                 break None;
@@ -226,7 +248,7 @@ pub fn read_reduced_with<R: Read>(
         // (`s0` is `Some`: a `None` needs more input.)
         return s0.ok_or(InputError::NoDataRows { header_line });
     }
-    let header = header_row(&first).unwrap_or_default();
+    let header = header_row(&first, first_at_start).unwrap_or_default();
     drop(first);
     let mut sink = Sink {
         max_blocks: max_blocks.max(2),
