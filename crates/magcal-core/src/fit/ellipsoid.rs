@@ -547,6 +547,45 @@ impl EllipsoidAccumulator {
         self.n += other.n;
     }
 
+    /// The normal equations of eq. 8 in the shifted, scaled frame (`mu`,
+    /// `scale`): the normal matrix, the right-hand side and `tᵀt`.
+    fn normal_system(
+        &self,
+        mu: [f64; 3],
+        scale: f64,
+    ) -> (
+        SMatrix<f64, UNKNOWNS, UNKNOWNS>,
+        SVector<f64, UNKNOWNS>,
+        f64,
+    ) {
+        let mm = shift_moments(&self.m, mu, scale);
+        let mut normal = SMatrix::<f64, UNKNOWNS, UNKNOWNS>::zeros();
+        let mut rhs = SVector::<f64, UNKNOWNS>::zeros();
+        for j in 0..UNKNOWNS {
+            for k in j..UNKNOWNS {
+                let v = poly_inner(DESIGN[j], DESIGN[k], &mm);
+                normal[(j, k)] = v;
+                normal[(k, j)] = v;
+            }
+            rhs[j] = poly_inner(DESIGN[j], RHS, &mm);
+        }
+        (normal, rhs, poly_inner(RHS, RHS, &mm))
+    }
+
+    /// The reciprocal condition number of the normal matrix of eq. 8 (as
+    /// [`EllipsoidFit::rcond`]), also where [`Self::solve`] refuses the
+    /// surface (not an ellipsoid); 0 with too few samples or no spread.
+    pub fn rcond(&self) -> f64 {
+        let cov = self.covariance();
+        if check_count(self.n).is_err() || check_spread(&cov).is_err() {
+            return 0.0;
+        }
+        let n = self.n as f64;
+        let mu = [self.m[1] / n, self.m[2] / n, self.m[3] / n];
+        let rcond = normal_rcond(&self.normal_system(mu, cov.trace().sqrt()).0);
+        if rcond.is_finite() { rcond } else { 0.0 }
+    }
+
     /// Solves the normal equations (eq. 8) for the ellipsoid.
     ///
     /// # Errors
@@ -560,28 +599,8 @@ impl EllipsoidAccumulator {
         let n = self.n as f64;
         let mu = [self.m[1] / n, self.m[2] / n, self.m[3] / n];
         let scale = cov.trace().sqrt();
-        let mm = shift_moments(&self.m, mu, scale);
-
-        let mut normal = SMatrix::<f64, UNKNOWNS, UNKNOWNS>::zeros();
-        let mut rhs = SVector::<f64, UNKNOWNS>::zeros();
-        for j in 0..UNKNOWNS {
-            for k in j..UNKNOWNS {
-                let v = poly_inner(DESIGN[j], DESIGN[k], &mm);
-                normal[(j, k)] = v;
-                normal[(k, j)] = v;
-            }
-            rhs[j] = poly_inner(DESIGN[j], RHS, &mm);
-        }
-        let tt = poly_inner(RHS, RHS, &mm);
-
-        let eig = SymmetricEigen::new(normal).eigenvalues;
-        let lmax = eig.max();
-        let lmin = eig.min().max(0.0);
-        let rcond = if lmax > 0.0 {
-            (lmin / lmax).sqrt()
-        } else {
-            0.0
-        };
+        let (normal, rhs, tt) = self.normal_system(mu, scale);
+        let rcond = normal_rcond(&normal);
         if !(rcond >= MIN_RCOND) {
             return Err(Error::RankDeficient { rcond });
         }
@@ -727,6 +746,19 @@ pub(crate) fn recover(
         n_samples,
         solver,
     })
+}
+
+/// `sqrt(λmin / λmax)` of a symmetric positive semi-definite normal matrix
+/// (0 when it is zero).
+fn normal_rcond(normal: &SMatrix<f64, UNKNOWNS, UNKNOWNS>) -> f64 {
+    let eig = SymmetricEigen::new(*normal).eigenvalues;
+    let lmax = eig.max();
+    let lmin = eig.min().max(0.0);
+    if lmax > 0.0 {
+        (lmin / lmax).sqrt()
+    } else {
+        0.0
+    }
 }
 
 /// Fits the ellipsoid to a slice of samples by column-pivoted QR of the
@@ -963,6 +995,33 @@ mod tests {
         let fit = fit_ellipsoid_auto(&pts).unwrap();
         assert_eq!(fit.solver, Solver::Qr);
         assert!(fit.rcond < AUTO_QR_BELOW_RCOND);
+    }
+
+    /// The accumulator's rcond is the streaming fit's, and stays finite
+    /// for a surface that is not an ellipsoid (found by the `calibrate`
+    /// fuzz target: a NaN condition number in an `Ok`).
+    #[test]
+    fn accumulator_rcond_is_the_fits_and_finite_for_a_hyperboloid() {
+        let c = Matrix3::new(1.2, 0.05, -0.02, 0.0, 0.9, 0.03, 0.01, 0.0, 1.05) * 3000.0;
+        let pts = ellipsoid_points(&c, Vector3::new(15.0, -8.0, 4.0), 2000);
+        let acc = EllipsoidAccumulator::from_slice_parallel(&pts).unwrap();
+        let fit = acc.solve().unwrap();
+        assert!(
+            (acc.rcond() - fit.rcond).abs() <= 1e-12 * fit.rcond,
+            "{}",
+            acc.rcond()
+        );
+        // x² + y² − z² = 1: a hyperboloid.
+        let hyp: Vec<[f64; 3]> = (0..400)
+            .map(|i| {
+                let (u, v) = (f64::from(i % 20) * 0.3, f64::from(i / 20) * 0.1 - 1.0);
+                [v.cosh() * u.cos(), v.cosh() * u.sin(), v.sinh()]
+            })
+            .collect();
+        let acc = EllipsoidAccumulator::from_slice_parallel(&hyp).unwrap();
+        assert!(acc.solve().is_err());
+        let r = acc.rcond();
+        assert!(r.is_finite() && r > 0.0, "{r}");
     }
 
     #[test]

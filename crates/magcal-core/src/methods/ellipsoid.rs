@@ -48,9 +48,15 @@ impl Estimator for EllipsoidMethod {
             termination: Some(fit.termination),
             ..closed_form_step("ellipsoid_model", "eq. 4-8", Vec::new())
         }];
-        let rcond = crate::fit::fit_ellipsoid(mag)
-            .map(|f| f.rcond)
-            .unwrap_or(f64::NAN);
+        // The condition of the full design (eq. 8), also where the 9-term
+        // surface is not an ellipsoid (a held or smaller model was fitted).
+        let rcond = crate::fit::fit_ellipsoid(mag).map_or_else(
+            |_| {
+                crate::fit::ellipsoid::EllipsoidAccumulator::from_slice_parallel(mag)
+                    .map_or(0.0, |a| a.rcond())
+            },
+            |f| f.rcond,
+        );
         let mut o = Outcome::new(fit.offset, fit.matrix, steps, None, None, rcond, chosen);
         o.shape = Some(observed.parameters);
         o.warnings.push(format!(

@@ -326,7 +326,9 @@ pub(crate) fn calibrate_one(
             scale,
             inclination: out_inclination,
             rejected: 0,
-            condition_number: 1.0 / (out_rcond * out_rcond),
+            // Finite also for a singular design (rcond 0: the largest
+            // finite condition, and the warning below).
+            condition_number: 1.0 / (out_rcond * out_rcond).max(f64::MIN_POSITIVE),
         });
         q.rejected_outliers = rejected;
         q.samples_used = mag.len() - rejected;
