@@ -313,7 +313,9 @@ fn calibrate_auto(method: Method, input: &Input<'_>, opts: &Options) -> Result<C
     let mut candidates = Vec::new();
     let mut refusals = Vec::new();
     let mut chosen: Option<Calibration> = None;
-    for m in auto_candidates(input, opts) {
+    // The ellipsoid ranking once: the candidates' order and the report's.
+    let (ranked, _) = ellipsoid_ranking(input, opts.robust, opts.selection.hold_threshold);
+    for m in candidates_from(input, &ranked) {
         if let Some(c) = &chosen {
             candidates.push(AutoCandidate {
                 method: m,
@@ -384,7 +386,6 @@ fn calibrate_auto(method: Method, input: &Input<'_>, opts: &Options) -> Result<C
     cal.warnings = warnings;
     cal.auto = Some(AutoReport { candidates });
     if let Some(ms) = &mut cal.model_selection {
-        let (ranked, _) = ellipsoid_ranking(input, opts.robust, opts.selection.hold_threshold);
         ms.ranking = Some(ranked.iter().map(|m| m.as_str().to_string()).collect());
     }
     Ok(cal)
@@ -410,12 +411,18 @@ fn calibrate_auto(method: Method, input: &Input<'_>, opts: &Options) -> Result<C
 /// assert_eq!(c.len(), 3);
 /// ```
 pub fn auto_candidates(input: &Input<'_>, opts: &Options) -> Vec<Method> {
+    let (ranked, _) = ellipsoid_ranking(input, opts.robust, opts.selection.hold_threshold);
+    candidates_from(input, &ranked)
+}
+
+/// [`auto_candidates`] with the ellipsoid models already ranked.
+fn candidates_from(input: &Input<'_>, ranked: &[Method]) -> Vec<Method> {
     let mut c = match choose(input) {
         Some(Method::Accel) => vec![Method::Accel, Method::Mle],
         Some(m) => vec![m],
         None => Vec::new(),
     };
-    c.extend(ellipsoid_ranking(input, opts.robust, opts.selection.hold_threshold).0);
+    c.extend_from_slice(ranked);
     c
 }
 
