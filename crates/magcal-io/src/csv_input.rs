@@ -62,12 +62,14 @@ pub enum InputError {
     /// A field is not UTF-8 text (a binary file, or text saved in another
     /// encoding such as Latin-1).
     #[error(
-        "line {line}: field {field} is not UTF-8 text: save the file as UTF-8 (or plain ASCII) text; a binary file is not a CSV"
+        "line {line}: not UTF-8 text: save the file as UTF-8 (or plain ASCII) text; a binary file is not a CSV"
     )]
     NotUtf8 {
         /// Line in the file (1-based).
         line: u64,
-        /// The field (1-based) holding the bad bytes.
+        /// The field (1-based) holding the bad bytes, as the csv crate
+        /// counts them (not in the message: a streamed read of the same
+        /// line may count differently).
         field: u64,
     },
 

@@ -50,7 +50,8 @@ pub struct ShapeParameter {
     /// Its value relative to the mean diagonal entry (1 or 0 = identity).
     pub value: f64,
     /// Its Cramér–Rao σ relative to the mean diagonal entry (when it was
-    /// last free); `None` when it could not be computed.
+    /// last free); `None` when it could not be computed or is not finite
+    /// (the parameter is undetermined).
     pub cr_sigma: Option<f64>,
     /// Held at identity rather than estimated.
     pub held: bool,
@@ -235,7 +236,8 @@ fn observe<const N: usize>(
                         NAMES[j - 3].into()
                     },
                     value: p[j] / kbar,
-                    cr_sigma: sigma[j],
+                    // An infinite or NaN σ: undetermined (no number).
+                    cr_sigma: sigma[j].filter(|s| s.is_finite()),
                     held: false,
                 })
                 .collect(),
