@@ -296,27 +296,22 @@ pub struct ParseStats {
     pub truncated: bool,
 }
 
-/// Walks the messages of a DataFlash log held in memory.
+/// The message table of a log being parsed — the built-in `FMT`, then
+/// every type an `FMT` defines — and the counts: what the in-memory
+/// [`Parser`] and the
+/// [`StreamParser`](crate::dataflash_stream::StreamParser) share, so that
+/// both read a message the same way (only where the bytes come from
+/// differs).
 #[derive(Debug)]
-pub struct Parser<'a> {
-    data: &'a [u8],
-    pos: usize,
+pub(crate) struct Decoder {
     formats: Vec<Option<Arc<Format>>>,
     by_name: HashMap<String, Arc<Format>>,
-    stats: ParseStats,
-    failed: bool,
+    pub(crate) stats: ParseStats,
+    pub(crate) failed: bool,
 }
 
-impl<'a> Parser<'a> {
-    /// A parser of `data`.
-    ///
-    /// # Errors
-    /// [`DataFlashError::NotDataFlash`] when `data` does not start with an
-    /// `FMT` message.
-    pub fn new(data: &'a [u8]) -> Result<Self, DataFlashError> {
-        if !is_dataflash(data) {
-            return Err(DataFlashError::NotDataFlash);
-        }
+impl Decoder {
+    pub(crate) fn new() -> Self {
         let mut formats = vec![None; 256];
         // FMT describes itself; a log repeats that, but its own FMT need
         // not come first.
@@ -331,24 +326,104 @@ impl<'a> Parser<'a> {
             )
             .expect("the built-in FMT is valid"),
         ));
-        Ok(Parser {
-            data,
-            pos: 0,
+        Decoder {
             formats,
             by_name: HashMap::new(),
             stats: ParseStats::default(),
             failed: false,
+        }
+    }
+
+    /// The format of the message whose first three bytes are `head`;
+    /// `None` (the byte is skipped and counted) when they do not start a
+    /// message of a known type.
+    pub(crate) fn lookup(&mut self, head: &[u8]) -> Option<Arc<Format>> {
+        let fmt = if head[0] == HEAD1 && head[1] == HEAD2 {
+            self.formats[usize::from(head[2])].clone()
+        } else {
+            None
+        };
+        if fmt.is_none() {
+            self.stats.skipped_bytes += 1;
+        }
+        fmt
+    }
+
+    /// Takes a whole message of format `fmt` at byte `offset` (`body`: the
+    /// bytes after its header); an `FMT` defines its type.
+    ///
+    /// # Errors
+    /// A malformed `FMT`; the parse stops after it.
+    pub(crate) fn accept(
+        &mut self,
+        fmt: &Format,
+        offset: usize,
+        body: &[u8],
+    ) -> Result<(), DataFlashError> {
+        self.stats.messages += 1;
+        if fmt.type_id != FMT_TYPE {
+            return Ok(());
+        }
+        let t = body[0];
+        let len = usize::from(body[1]);
+        let name = text(&body[2..6]);
+        let format = text(&body[6..22]);
+        let columns = text(&body[22..86]);
+        match Format::new(offset, t, len, &name, &format, &columns) {
+            Ok(f) => {
+                let f = Arc::new(f);
+                if t != FMT_TYPE {
+                    self.formats[usize::from(t)] = Some(f.clone());
+                }
+                self.by_name.insert(name, f);
+                Ok(())
+            }
+            Err(e) => {
+                self.failed = true;
+                Err(e)
+            }
+        }
+    }
+
+    /// The format of message `name`, if an `FMT` defined it so far.
+    pub(crate) fn format(&self, name: &str) -> Option<&Arc<Format>> {
+        self.by_name.get(name)
+    }
+}
+
+/// Walks the messages of a DataFlash log held in memory.
+#[derive(Debug)]
+pub struct Parser<'a> {
+    data: &'a [u8],
+    pos: usize,
+    decoder: Decoder,
+}
+
+impl<'a> Parser<'a> {
+    /// A parser of `data`.
+    ///
+    /// # Errors
+    /// [`DataFlashError::NotDataFlash`] when `data` does not start with an
+    /// `FMT` message.
+    pub fn new(data: &'a [u8]) -> Result<Self, DataFlashError> {
+        if !is_dataflash(data) {
+            return Err(DataFlashError::NotDataFlash);
+        }
+        Ok(Parser {
+            data,
+            pos: 0,
+            decoder: Decoder::new(),
         })
     }
 
     /// What was skipped so far.
     pub fn stats(&self) -> ParseStats {
-        self.stats
+        self.decoder.stats
     }
 
     /// The format of message `name`, if an `FMT` defined it so far.
     pub fn format(&self, name: &str) -> Option<&Arc<Format>> {
-        self.by_name.get(name)
+        self.decoder.format(name)
     }
 
     /// The next message, `None` at the end.
@@ -358,56 +433,32 @@ impl<'a> Parser<'a> {
     /// after it.
     #[allow(clippy::should_implement_trait)]
     pub fn next(&mut self) -> Option<Result<Message<'a>, DataFlashError>> {
-        if self.failed {
+        if self.decoder.failed {
             return None;
         }
         let d: &'a [u8] = self.data;
         loop {
             if self.pos + 3 > d.len() {
                 if self.pos < d.len() {
-                    self.stats.truncated = true;
+                    self.decoder.stats.truncated = true;
                     self.pos = d.len();
                 }
                 return None;
             }
             let p = self.pos;
-            let fmt = if d[p] == HEAD1 && d[p + 1] == HEAD2 {
-                self.formats[usize::from(d[p + 2])].clone()
-            } else {
-                None
-            };
-            let Some(fmt) = fmt else {
+            let Some(fmt) = self.decoder.lookup(&d[p..p + 3]) else {
                 self.pos += 1;
-                self.stats.skipped_bytes += 1;
                 continue;
             };
             if p + fmt.length > d.len() {
-                self.stats.truncated = true;
+                self.decoder.stats.truncated = true;
                 self.pos = d.len();
                 return None;
             }
             let body = &d[p + 3..p + fmt.length];
             self.pos += fmt.length;
-            self.stats.messages += 1;
-            if fmt.type_id == FMT_TYPE {
-                let t = body[0];
-                let len = usize::from(body[1]);
-                let name = text(&body[2..6]);
-                let format = text(&body[6..22]);
-                let columns = text(&body[22..86]);
-                match Format::new(p, t, len, &name, &format, &columns) {
-                    Ok(f) => {
-                        let f = Arc::new(f);
-                        if t != FMT_TYPE {
-                            self.formats[usize::from(t)] = Some(f.clone());
-                        }
-                        self.by_name.insert(name, f);
-                    }
-                    Err(e) => {
-                        self.failed = true;
-                        return Some(Err(e));
-                    }
-                }
+            if let Err(e) = self.decoder.accept(&fmt, p, body) {
+                return Some(Err(e));
             }
             return Some(Ok(Message {
                 format: fmt,

@@ -15,13 +15,10 @@
 //! consumed: its memory does not grow with the log. A read error of the
 //! stream ends the messages; [`StreamParser::take_io_error`] returns it.
 
-use std::collections::HashMap;
 use std::io::{self, Read};
 use std::sync::Arc;
 
-use crate::dataflash::{
-    DataFlashError, FMT_LEN, FMT_TYPE, Format, HEAD1, HEAD2, Message, ParseStats, is_dataflash,
-};
+use crate::dataflash::{DataFlashError, Decoder, Format, Message, ParseStats, is_dataflash};
 
 /// The default buffer size, bytes.
 pub const DEFAULT_BUFFER: usize = 1 << 16;
@@ -43,10 +40,7 @@ pub struct StreamParser<R> {
     read_size: usize,
     eof: bool,
     io_error: Option<io::Error>,
-    formats: Vec<Option<Arc<Format>>>,
-    by_name: HashMap<String, Arc<Format>>,
-    stats: ParseStats,
-    failed: bool,
+    decoder: Decoder,
     checked: bool,
 }
 
@@ -59,18 +53,6 @@ impl<R: Read> StreamParser<R> {
     /// A parser with a buffer of `buffer` bytes (at least [`MIN_BUFFER`])
     /// that reads at most `read_size` bytes (at least 1) at a time.
     pub fn with_buffer(src: R, buffer: usize, read_size: usize) -> Self {
-        let mut formats = vec![None; 256];
-        formats[usize::from(FMT_TYPE)] = Some(Arc::new(
-            Format::new(
-                0,
-                FMT_TYPE,
-                FMT_LEN,
-                "FMT",
-                "BBnNZ",
-                "Type,Length,Name,Format,Columns",
-            )
-            .expect("the built-in FMT is valid"),
-        ));
         StreamParser {
             src,
             buf: vec![0; buffer.max(MIN_BUFFER)],
@@ -80,22 +62,19 @@ impl<R: Read> StreamParser<R> {
             read_size: read_size.max(1),
             eof: false,
             io_error: None,
-            formats,
-            by_name: HashMap::new(),
-            stats: ParseStats::default(),
-            failed: false,
+            decoder: Decoder::new(),
             checked: false,
         }
     }
 
     /// What was skipped so far.
     pub fn stats(&self) -> ParseStats {
-        self.stats
+        self.decoder.stats
     }
 
     /// The format of message `name`, if an `FMT` defined it so far.
     pub fn format(&self, name: &str) -> Option<&Arc<Format>> {
-        self.by_name.get(name)
+        self.decoder.format(name)
     }
 
     /// The stream's read error that ended the messages, if one did.
@@ -137,14 +116,14 @@ impl<R: Read> StreamParser<R> {
     /// ([`DataFlashError::BadFormat`]). The parser stops after either.
     #[allow(clippy::should_implement_trait)]
     pub fn next(&mut self) -> Option<Result<Message<'_>, DataFlashError>> {
-        if self.failed {
+        if self.decoder.failed {
             return None;
         }
         if !self.checked {
             self.checked = true;
             let n = self.fill(3);
             if !is_dataflash(&self.buf[self.at..self.at + n]) {
-                self.failed = true;
+                self.decoder.failed = true;
                 if self.io_error.is_some() {
                     return None;
                 }
@@ -155,24 +134,18 @@ impl<R: Read> StreamParser<R> {
             let avail = self.fill(3);
             if avail < 3 {
                 if avail > 0 {
-                    self.stats.truncated = true;
+                    self.decoder.stats.truncated = true;
                     self.at = self.len;
                 }
                 return None;
             }
             let p = self.at;
-            let fmt = if self.buf[p] == HEAD1 && self.buf[p + 1] == HEAD2 {
-                self.formats[usize::from(self.buf[p + 2])].clone()
-            } else {
-                None
-            };
-            let Some(fmt) = fmt else {
+            let Some(fmt) = self.decoder.lookup(&self.buf[p..p + 3]) else {
                 self.at += 1;
-                self.stats.skipped_bytes += 1;
                 continue;
             };
             if self.fill(fmt.length) < fmt.length {
-                self.stats.truncated = true;
+                self.decoder.stats.truncated = true;
                 self.at = self.len;
                 return None;
             }
@@ -180,38 +153,15 @@ impl<R: Read> StreamParser<R> {
             let p = self.at;
             let offset = self.base + p;
             self.at += fmt.length;
-            self.stats.messages += 1;
-            if fmt.type_id == FMT_TYPE {
-                let body = &self.buf[p + 3..p + fmt.length];
-                let t = body[0];
-                let len = usize::from(body[1]);
-                let name = text(&body[2..6]);
-                let format = text(&body[6..22]);
-                let columns = text(&body[22..86]);
-                match Format::new(offset, t, len, &name, &format, &columns) {
-                    Ok(f) => {
-                        let f = Arc::new(f);
-                        if t != FMT_TYPE {
-                            self.formats[usize::from(t)] = Some(f.clone());
-                        }
-                        self.by_name.insert(name, f);
-                    }
-                    Err(e) => {
-                        self.failed = true;
-                        return Some(Err(e));
-                    }
-                }
+            let body = &self.buf[p + 3..p + fmt.length];
+            if let Err(e) = self.decoder.accept(&fmt, offset, body) {
+                return Some(Err(e));
             }
             return Some(Ok(Message {
-                body: &self.buf[p + 3..p + fmt.length],
+                body,
                 format: fmt,
                 offset,
             }));
         }
     }
-}
-
-fn text(b: &[u8]) -> String {
-    let end = b.iter().position(|&c| c == 0).unwrap_or(b.len());
-    String::from_utf8_lossy(&b[..end]).into_owned()
 }
