@@ -1,5 +1,6 @@
 //! The ArduPilot DataFlash reader: the message parser to the end, then the
-//! full compass read with the onboard correction undone.
+//! full compass read with the onboard correction undone, from memory and
+//! streamed (which must agree).
 //!
 //! The body of a cargo-fuzz target (`fuzz/fuzz_targets/dataflash.rs`), also run on
 //! the committed corpus and crash inputs by `cargo test`
@@ -19,8 +20,13 @@ pub fn run(data: &[u8]) {
     }
     for compass in [None, Some(1)] {
         let o = magcal_io::ardupilot::ReadOptions { compass };
-        if let Ok(f) = magcal_io::ardupilot::read(data, &o) {
+        let whole = magcal_io::ardupilot::read(data, &o);
+        if let Ok(f) = &whole {
             assert!(f.samples.mag.iter().flatten().all(|v| v.is_finite()));
         }
+        // The streamed read (short reads) gives the whole read, bit for bit.
+        let src = magcal_io::input::ShortReads::new(data, &[7, 1, 300]);
+        let streamed = magcal_io::ardupilot::read_from(src, &o).expect("a slice does not fail");
+        assert_eq!(format!("{whole:?}"), format!("{streamed:?}"));
     }
 }

@@ -1,5 +1,5 @@
 //! The PX4 ULog reader: the parser, then the compass read with the CAL_MAGn
-//! correction undone.
+//! correction undone, from memory and streamed (which must agree).
 //!
 //! The body of a cargo-fuzz target (`fuzz/fuzz_targets/ulog.rs`), also run on
 //! the committed corpus and crash inputs by `cargo test`
@@ -15,8 +15,13 @@ pub fn run(data: &[u8]) {
     }
     for compass in [None, Some(1)] {
         let o = magcal_io::px4::ReadOptions { compass };
-        if let Ok(f) = magcal_io::px4::read(data, &o) {
+        let whole = magcal_io::px4::read(data, &o);
+        if let Ok(f) = &whole {
             assert!(f.samples.mag.iter().flatten().all(|v| v.is_finite()));
         }
+        // The streamed read (short reads) gives the whole read, bit for bit.
+        let src = magcal_io::input::ShortReads::new(data, &[7, 1, 300]);
+        let streamed = magcal_io::px4::read_from(src, &o).expect("a slice does not fail");
+        assert_eq!(format!("{whole:?}"), format!("{streamed:?}"));
     }
 }

@@ -2,78 +2,30 @@
 //! bounded memory and refused clearly, and headers that claim absurd sizes
 //! allocate nothing large (docs/reliability.md).
 
-use std::io::Write;
+mod common;
+
 use std::path::Path;
-use std::process::{Command, Stdio};
-use std::time::{Duration, Instant};
+use std::process::Command;
 
-fn magcal() -> std::path::PathBuf {
-    std::path::PathBuf::from(env!("CARGO_BIN_EXE_magcal"))
-}
-
-/// Peak resident memory of a running process, kB (`VmHWM`).
-fn peak_kb(pid: u32) -> Option<u64> {
-    let s = std::fs::read_to_string(format!("/proc/{pid}/status")).ok()?;
-    s.lines()
-        .find_map(|l| l.strip_prefix("VmHWM:"))
-        .and_then(|v| v.trim().trim_end_matches("kB").trim().parse().ok())
-}
+use common::{magcal, pipe_into_calibrate, stream_bytes};
 
 /// A generated stream of one repeated line (`MAGCAL_STREAM_BYTES`, default
 /// 1 GiB) piped into `magcal calibrate -`: the peak resident memory stays
 /// under 200 MB and the run ends with the refusal of identical samples.
 #[test]
 fn a_gigabyte_of_one_repeated_line_is_read_in_bounded_memory_and_refused() {
-    let total: u64 = std::env::var("MAGCAL_STREAM_BYTES")
-        .ok()
-        .and_then(|v| v.parse().ok())
-        .unwrap_or(1 << 30);
-    let mut child = Command::new(magcal())
-        .args(["calibrate", "-"])
-        .stdin(Stdio::piped())
-        .stdout(Stdio::null())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
-    let pid = child.id();
-    let mut stdin = child.stdin.take().unwrap();
-    let start = Instant::now();
-    let writer = std::thread::spawn(move || {
-        let line = b"0.125,0.0625,-0.25,0.5,0.001,0.002,-0.999,0.01,0.02,0.03\n";
-        let mut block = Vec::with_capacity(1 << 20);
-        while block.len() + line.len() <= 1 << 20 {
-            block.extend_from_slice(line);
-        }
-        stdin.write_all(b"t,mx,my,mz,ax,ay,az,gx,gy,gz\n").unwrap();
-        let mut sent = 0u64;
-        while sent < total {
-            if stdin.write_all(&block).is_err() {
-                break; // magcal stopped reading
-            }
-            sent += block.len() as u64;
-        }
-        sent
-    });
-    let mut peak = 0;
-    while child.try_wait().unwrap().is_none() {
-        if let Some(p) = peak_kb(pid) {
-            peak = peak.max(p);
-        }
-        std::thread::sleep(Duration::from_millis(20));
-    }
-    let sent = writer.join().unwrap();
-    let out = child.wait_with_output().unwrap();
-    let stderr = String::from_utf8(out.stderr).unwrap();
-    eprintln!(
-        "{sent} bytes in {:.1} s, peak resident {} MB",
-        start.elapsed().as_secs_f64(),
-        peak / 1024
+    let total = stream_bytes(1 << 30);
+    let p = pipe_into_calibrate(
+        b"t,mx,my,mz,ax,ay,az,gx,gy,gz\n".to_vec(),
+        b"0.125,0.0625,-0.25,0.5,0.001,0.002,-0.999,0.01,0.02,0.03\n",
+        total,
     );
+    let (sent, stderr, peak) = (p.sent, &p.stderr, p.peak_kb);
     assert!(
         sent >= total,
         "magcal stopped reading after {sent} bytes: {stderr}"
     );
-    assert_eq!(out.status.code(), Some(1), "{stderr}");
+    assert_eq!(p.code, Some(1), "{stderr}");
     assert!(stderr.contains("are the same reading"), "{stderr}");
     assert!(peak > 0, "VmHWM was never read");
     assert!(peak < 200 * 1024, "peak resident memory {} MB", peak / 1024);

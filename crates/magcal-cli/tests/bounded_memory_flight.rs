@@ -1,26 +1,18 @@
-//! An ArduPilot DataFlash log is streamed, not read whole
-//! (`magcal_io::dataflash_stream`): a long log piped into `magcal calibrate
-//! -` is read to its end in bounded memory (docs/performance.md, "Flight
-//! logs from a pipe").
+//! Flight logs are streamed, not read whole: a long ArduPilot DataFlash
+//! log (`magcal_io::dataflash_stream`) or PX4 ULog (`magcal_io::ulog::
+//! parse_from`, which keeps only the topics the reader uses) piped into
+//! `magcal calibrate -` is read to its end in bounded memory
+//! (docs/performance.md, "Flight logs from a pipe").
 
-use std::io::Write;
-use std::path::PathBuf;
-use std::process::{Command, Stdio};
-use std::time::{Duration, Instant};
+mod common;
 
 use magcal_io::dataflash::Parser;
 
-fn magcal() -> PathBuf {
-    PathBuf::from(env!("CARGO_BIN_EXE_magcal"))
-}
+use common::{pipe_into_calibrate, stream_bytes, test_data};
 
-/// Peak resident memory of a running process, kB (`VmHWM`).
-fn peak_kb(pid: u32) -> Option<u64> {
-    let s = std::fs::read_to_string(format!("/proc/{pid}/status")).ok()?;
-    s.lines()
-        .find_map(|l| l.strip_prefix("VmHWM:"))
-        .and_then(|v| v.trim().trim_end_matches("kB").trim().parse().ok())
-}
+/// The peak resident memory the streamed readers must stay under: a
+/// reader holding the stream (512 MiB by default) would need far more.
+const PEAK_LIMIT_KB: u64 = 32 * 1024;
 
 /// The real fixture (pymavlink's test log: FMT, PARM, 8 records of each
 /// compass) followed by `MAGCAL_STREAM_BYTES` (default 512 MiB) of one of
@@ -28,19 +20,11 @@ fn peak_kb(pid: u32) -> Option<u64> {
 /// PARM), piped into `magcal calibrate -`: the whole stream is read
 /// (the refusal counts the 8 compass samples, which only the end of the
 /// parse knows) and the peak resident memory stays under 32 MB (6 MB measured
-/// for 512 MiB in 2.1 s on a loaded 2-core machine) — a reader
-/// holding the log would need more than the stream.
+/// for 512 MiB in 2.1 s on a loaded 2-core machine).
 #[test]
 fn a_long_dataflash_stream_is_read_in_bounded_memory() {
-    let total: u64 = std::env::var("MAGCAL_STREAM_BYTES")
-        .ok()
-        .and_then(|v| v.parse().ok())
-        .unwrap_or(512 << 20);
-    let fixture = std::fs::read(
-        PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-            .join("../../tests/data/real/logs/ardupilot_test.BIN"),
-    )
-    .unwrap();
+    let total = stream_bytes(512 << 20);
+    let fixture = std::fs::read(test_data("real/logs/ardupilot_test.BIN")).unwrap();
     // One message the reader does not keep, bytes and all.
     let filler = {
         let mut p = Parser::new(&fixture).unwrap();
@@ -61,55 +45,76 @@ fn a_long_dataflash_stream_is_read_in_bounded_memory() {
         }
         found.expect("a message to repeat")
     };
-    let mut child = Command::new(magcal())
-        .args(["calibrate", "-"])
-        .stdin(Stdio::piped())
-        .stdout(Stdio::null())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
-    let pid = child.id();
-    let mut stdin = child.stdin.take().unwrap();
-    let start = Instant::now();
-    let writer = std::thread::spawn(move || {
-        let mut block = Vec::with_capacity(1 << 20);
-        while block.len() + filler.len() <= 1 << 20 {
-            block.extend_from_slice(&filler);
-        }
-        let mut sent = 0u64;
-        if stdin.write_all(&fixture).is_err() {
-            return sent;
-        }
-        sent += fixture.len() as u64;
-        while sent < total {
-            if stdin.write_all(&block).is_err() {
-                break; // magcal stopped reading
-            }
-            sent += block.len() as u64;
-        }
-        sent
-    });
-    let mut peak = 0;
-    while child.try_wait().unwrap().is_none() {
-        if let Some(p) = peak_kb(pid) {
-            peak = peak.max(p);
-        }
-        std::thread::sleep(Duration::from_millis(20));
-    }
-    let sent = writer.join().unwrap();
-    let out = child.wait_with_output().unwrap();
-    let stderr = String::from_utf8(out.stderr).unwrap();
-    eprintln!(
-        "{sent} bytes in {:.1} s, peak resident {} MB",
-        start.elapsed().as_secs_f64(),
-        peak / 1024
-    );
+    let p = pipe_into_calibrate(fixture, &filler, total);
     assert!(
-        sent >= total,
-        "magcal stopped reading after {sent} bytes: {stderr}"
+        p.sent >= total,
+        "magcal stopped reading after {} bytes: {}",
+        p.sent,
+        p.stderr
     );
-    assert_eq!(out.status.code(), Some(1), "{stderr}");
-    assert!(stderr.contains("only 8 samples"), "{stderr}");
-    assert!(peak > 0, "VmHWM was never read");
-    assert!(peak < 32 * 1024, "peak resident memory {} MB", peak / 1024);
+    assert_eq!(p.code, Some(1), "{}", p.stderr);
+    assert!(p.stderr.contains("only 8 samples"), "{}", p.stderr);
+    assert!(p.peak_kb > 0, "VmHWM was never read");
+    assert!(
+        p.peak_kb < PEAK_LIMIT_KB,
+        "peak resident memory {} MB",
+        p.peak_kb / 1024
+    );
+}
+
+/// The first data message (`D`) of the ULog `log` whose topic `wanted`
+/// accepts, whole (its 3 header bytes included), and the topic's name.
+fn ulog_data_message(log: &[u8], wanted: impl Fn(&str) -> bool) -> Option<(Vec<u8>, String)> {
+    let mut names = std::collections::HashMap::new();
+    let mut pos = 16;
+    while pos + 3 <= log.len() {
+        let size = usize::from(u16::from_le_bytes([log[pos], log[pos + 1]]));
+        let body = log.get(pos + 3..pos + 3 + size)?;
+        match log[pos + 2] {
+            b'A' => {
+                let id = u16::from_le_bytes([body[1], body[2]]);
+                names.insert(id, String::from_utf8_lossy(&body[3..]).to_string());
+            }
+            b'D' => {
+                let id = u16::from_le_bytes([body[0], body[1]]);
+                if let Some(n) = names.get(&id).filter(|n| wanted(n)) {
+                    return Some((log[pos..pos + 3 + size].to_vec(), n.clone()));
+                }
+            }
+            _ => {}
+        }
+        pos += 3 + size;
+    }
+    None
+}
+
+/// The real PX4 fixture (pyulog's sample log: two `sensor_mag` instances
+/// of 6 messages) followed by `MAGCAL_STREAM_BYTES` (default 512 MiB) of
+/// one of its own data messages of a topic the reader does not use,
+/// piped into `magcal calibrate -`: the whole stream is read (the
+/// refusal counts the compass's samples, known only at the end) and the
+/// peak resident memory stays under 32 MB. Before the streamed parse the
+/// whole stream was read into memory.
+#[test]
+fn a_long_ulog_stream_is_read_in_bounded_memory() {
+    let total = stream_bytes(512 << 20);
+    let fixture = std::fs::read(test_data("real/logs/px4_sample_log_small.ulg")).unwrap();
+    let (filler, topic) = ulog_data_message(&fixture, |n| !magcal_io::px4::TOPICS.contains(&n))
+        .expect("a data message of a topic magcal does not use");
+    assert!(filler.len() > 20, "{topic}: {} bytes", filler.len());
+    let p = pipe_into_calibrate(fixture, &filler, total);
+    assert!(
+        p.sent >= total,
+        "magcal stopped reading after {} bytes: {}",
+        p.sent,
+        p.stderr
+    );
+    assert_eq!(p.code, Some(1), "{}", p.stderr);
+    assert!(p.stderr.contains("only 6 samples"), "{}", p.stderr);
+    assert!(p.peak_kb > 0, "VmHWM was never read");
+    assert!(
+        p.peak_kb < PEAK_LIMIT_KB,
+        "peak resident memory {} MB",
+        p.peak_kb / 1024
+    );
 }

@@ -231,7 +231,7 @@ pub fn read_stream<R: Read>(mut r: R, opts: &ReadOptions) -> Result<CalibrationI
         source,
     })?;
     let kind = detect(&head);
-    let mut whole = Cursor::new(head).chain(r);
+    let whole = Cursor::new(head).chain(r);
     Ok(match kind {
         Detected::LogBin => CalibrationInput::Log(Box::new(crate::log_input::read_reduced(
             whole,
@@ -252,15 +252,16 @@ pub fn read_stream<R: Read>(mut r: R, opts: &ReadOptions) -> Result<CalibrationI
             CalibrationInput::Flight(Box::new(log))
         }
         Detected::ULog => {
-            let mut data = Vec::new();
-            whole.read_to_end(&mut data).map_err(|source| Error::Open {
-                path: "-".into(),
-                source,
-            })?;
+            // Streamed: only the topics the reader uses are kept
+            // (crate::ulog::parse_from).
             let o = crate::px4::ReadOptions {
                 compass: opts.compass,
             };
-            CalibrationInput::Flight(Box::new(crate::px4::read(&data, &o)?))
+            let log = crate::px4::read_from(whole, &o).map_err(|source| Error::Open {
+                path: "-".into(),
+                source,
+            })??;
+            CalibrationInput::Flight(Box::new(log))
         }
         Detected::Unknown => {
             let mut h = whole.into_inner().0.into_inner();
@@ -274,4 +275,74 @@ pub fn read_stream<R: Read>(mut r: R, opts: &ReadOptions) -> Result<CalibrationI
             });
         }
     })
+}
+
+/// A reader of a byte slice that hands its bytes out in the given read
+/// sizes, cycled — as a pipe delivers data — so that a test or a fuzz
+/// target can check a streamed reader against the whole read: a size of 0
+/// is an [`io::ErrorKind::Interrupted`] read (to be retried), and at the
+/// end the reader fails with `fail` instead of reporting the end, when
+/// set.
+///
+/// # Examples
+/// ```
+/// use std::io::Read;
+/// let mut r = magcal_io::input::ShortReads::new(b"abcdef", &[1, 0, 2]);
+/// let mut buf = [0u8; 8];
+/// assert_eq!(r.read(&mut buf).unwrap(), 1);
+/// assert!(r.read(&mut buf).is_err());
+/// assert_eq!(r.read(&mut buf).unwrap(), 2);
+/// let mut rest = Vec::new();
+/// r.read_to_end(&mut rest).unwrap();
+/// assert_eq!(rest, b"def");
+/// ```
+#[derive(Debug, Clone)]
+pub struct ShortReads<'a> {
+    bytes: &'a [u8],
+    sizes: Vec<usize>,
+    k: usize,
+    fail: Option<io::ErrorKind>,
+}
+
+impl<'a> ShortReads<'a> {
+    /// Reads of `bytes` of the sizes `sizes` in turn (an empty list: one
+    /// byte at a time).
+    pub fn new(bytes: &'a [u8], sizes: &[usize]) -> Self {
+        ShortReads {
+            bytes,
+            sizes: if sizes.is_empty() {
+                vec![1]
+            } else {
+                sizes.to_vec()
+            },
+            k: 0,
+            fail: None,
+        }
+    }
+
+    /// The same, failing with `kind` at the end.
+    pub fn failing_with(mut self, kind: io::ErrorKind) -> Self {
+        self.fail = Some(kind);
+        self
+    }
+}
+
+impl Read for ShortReads<'_> {
+    fn read(&mut self, buf: &mut [u8]) -> io::Result<usize> {
+        if self.bytes.is_empty() {
+            return match self.fail {
+                Some(kind) => Err(kind.into()),
+                None => Ok(0),
+            };
+        }
+        let size = self.sizes[self.k % self.sizes.len()];
+        self.k += 1;
+        if size == 0 {
+            return Err(io::ErrorKind::Interrupted.into());
+        }
+        let n = size.min(buf.len()).min(self.bytes.len());
+        buf[..n].copy_from_slice(&self.bytes[..n]);
+        self.bytes = &self.bytes[n..];
+        Ok(n)
+    }
 }

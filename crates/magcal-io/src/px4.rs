@@ -329,8 +329,43 @@ pub enum Source {
 /// [`Px4Error`].
 pub fn read(data: &[u8], opts: &ReadOptions) -> Result<FlightLog, Px4Error> {
     let u = ulog::parse(data)?;
-    match read_parsed(&u, opts, None) {
-        Err(Px4Error::NoCompass) if u.truncated => Err(Px4Error::Truncated { bytes: data.len() }),
+    read_whole(&u, data.len(), opts)
+}
+
+/// The topics [`read`] uses: all a streamed read ([`read_from`]) keeps.
+pub const TOPICS: [&str; 7] = [
+    "sensor_mag",
+    "vehicle_magnetometer",
+    "sensor_combined",
+    "sensor_accel",
+    "sensor_gyro",
+    "vehicle_gps_position",
+    "sensor_gps",
+];
+
+/// Reads a PX4 ULog from a stream (a file, a pipe, standard input)
+/// without holding its bytes: [`ulog::parse_from`] keeps only the data of
+/// the [`TOPICS`], so the result is [`read`]'s, bit for bit, in memory
+/// that grows with those topics, not with the log.
+///
+/// # Errors
+/// The stream's read error (outer), or [`Px4Error`] (inner).
+pub fn read_from<R: std::io::Read>(
+    src: R,
+    opts: &ReadOptions,
+) -> std::io::Result<Result<FlightLog, Px4Error>> {
+    let s = match ulog::parse_from(src, &|name| TOPICS.contains(&name))? {
+        Ok(s) => s,
+        Err(e) => return Ok(Err(e.into())),
+    };
+    Ok(read_whole(&s.view(), s.bytes as usize, opts))
+}
+
+/// [`read_parsed`] on a whole file of `bytes` bytes: a file cut short
+/// before any magnetometer data says so.
+fn read_whole(u: &ULog<'_>, bytes: usize, opts: &ReadOptions) -> Result<FlightLog, Px4Error> {
+    match read_parsed(u, opts, None) {
+        Err(Px4Error::NoCompass) if u.truncated => Err(Px4Error::Truncated { bytes }),
         r => r,
     }
 }

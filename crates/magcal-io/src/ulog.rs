@@ -242,7 +242,7 @@ pub struct ULog<'a> {
     /// The subscriptions in order of appearance, with their data.
     pub topics: Vec<Topic<'a>>,
     /// `I` information: key name → raw value bytes.
-    pub info: HashMap<String, &'a [u8]>,
+    pub info: HashMap<String, Vec<u8>>,
     /// The parameters of the definitions section.
     pub initial_params: HashMap<String, ParamValue>,
     /// Parameters changed in the data section: (the last data time stamp
@@ -400,29 +400,180 @@ fn param_value(ty: &str, v: &[u8]) -> Option<ParamValue> {
     }
 }
 
+/// Reads the 16-byte header: the file version and the start time, µs.
+fn header(data: &[u8]) -> Result<(u8, u64), ULogError> {
+    if data.len() < 16 || !data.starts_with(&MAGIC) {
+        return Err(ULogError::BadHeader);
+    }
+    let start_us = u64::from_le_bytes(data[8..16].try_into().map_err(|_| ULogError::BadHeader)?);
+    Ok((data[7], start_us))
+}
+
+/// Everything of a ULog but the data messages' payloads, built message by
+/// message: the one interpretation of the messages behind [`parse`] (bytes
+/// in memory) and [`parse_from`] (a stream).
+#[derive(Default)]
+struct Builder {
+    raw: HashMap<String, (Vec<RawField>, usize)>,
+    formats: HashMap<String, std::rc::Rc<Format>>,
+    /// The subscriptions: name, `multi_id`, format.
+    subscriptions: Vec<(String, u8, std::rc::Rc<Format>)>,
+    by_id: HashMap<u16, usize>,
+    info: HashMap<String, Vec<u8>>,
+    initial_params: HashMap<String, ParamValue>,
+    changed_params: Vec<(u64, String, ParamValue)>,
+    in_data: bool,
+    last_ts: u64,
+    skipped: usize,
+    order: usize,
+}
+
+impl Builder {
+    /// Takes one message (`kind`, `body`, at byte `offset`); for a data
+    /// message of a subscribed topic, returns the topic's index (its
+    /// payload is `body[2..]`).
+    fn message(
+        &mut self,
+        kind: u8,
+        body: &[u8],
+        offset: usize,
+    ) -> Result<Option<usize>, ULogError> {
+        let short = |len: usize| ULogError::ShortMessage {
+            kind: kind as char,
+            offset,
+            len,
+        };
+        match kind {
+            b'B' => {}
+            b'F' => {
+                let text = std::str::from_utf8(body).map_err(|_| ULogError::BadFormat {
+                    offset,
+                    reason: "not UTF-8".into(),
+                })?;
+                let (name, fields) = parse_format_text(text, offset)?;
+                self.order += 1;
+                self.raw.insert(name, (fields, self.order));
+            }
+            b'I' => {
+                if let Some((_, name, v)) = key_value(body) {
+                    self.info.insert(name.to_string(), v.to_vec());
+                }
+            }
+            b'M' | b'Q' => {}
+            b'P' => {
+                let (ty, name, v) = key_value(body).ok_or_else(|| short(body.len()))?;
+                if let Some(v) = param_value(ty, v) {
+                    if self.in_data {
+                        self.changed_params
+                            .push((self.last_ts, name.to_string(), v));
+                    } else {
+                        self.initial_params.insert(name.to_string(), v);
+                    }
+                }
+            }
+            b'A' => {
+                self.in_data = true;
+                if body.len() < 3 {
+                    return Err(short(body.len()));
+                }
+                let multi_id = body[0];
+                let id = u16_at(body, 1).ok_or_else(|| short(body.len()))?;
+                let name = String::from_utf8_lossy(&body[3..]).to_string();
+                let format = match self.formats.get(&name) {
+                    Some(f) => f.clone(),
+                    None => {
+                        if !self.raw.contains_key(&name) {
+                            return Err(ULogError::UnknownTopic { name, offset });
+                        }
+                        let mut fields = Vec::new();
+                        let size = flatten(&self.raw, &name, "", 0, 0, &mut fields)
+                            .map_err(|reason| ULogError::BadFormat { offset, reason })?;
+                        let f = std::rc::Rc::new(Format {
+                            name: name.clone(),
+                            fields,
+                            size,
+                        });
+                        self.formats.insert(name.clone(), f.clone());
+                        f
+                    }
+                };
+                self.by_id.insert(id, self.subscriptions.len());
+                self.subscriptions.push((name, multi_id, format));
+            }
+            b'R' => {
+                if let Some(id) = u16_at(body, 0) {
+                    self.by_id.remove(&id);
+                }
+            }
+            b'D' => {
+                let id = u16_at(body, 0).ok_or_else(|| short(body.len()))?;
+                if let Some(&t) = self.by_id.get(&id) {
+                    let payload = &body[2..];
+                    if let Some(ts) = self.subscriptions[t]
+                        .2
+                        .field("timestamp")
+                        .filter(|f| f.offset == 0 && f.prim == Prim::U64)
+                        .and_then(|_| payload.get(..8))
+                        .and_then(|b| b.try_into().ok())
+                        .map(u64::from_le_bytes)
+                    {
+                        self.last_ts = ts;
+                    }
+                    return Ok(Some(t));
+                }
+                self.skipped += 1;
+            }
+            b'L' | b'C' | b'S' | b'O' => self.in_data = self.in_data || kind != b'S',
+            _ => self.skipped += 1,
+        }
+        Ok(None)
+    }
+
+    /// The file read: `data[t]` holds the payloads of subscription `t`
+    /// (missing ones are empty).
+    fn finish<'a>(
+        self,
+        version: u8,
+        start_us: u64,
+        mut data: Vec<Vec<&'a [u8]>>,
+        truncated: bool,
+    ) -> ULog<'a> {
+        data.resize_with(self.subscriptions.len(), Vec::new);
+        let topics = self
+            .subscriptions
+            .into_iter()
+            .zip(data)
+            .map(|((name, multi_id, format), data)| Topic {
+                name,
+                multi_id,
+                format,
+                data,
+            })
+            .collect();
+        ULog {
+            version,
+            start_us,
+            formats: self.formats,
+            topics,
+            info: self.info,
+            initial_params: self.initial_params,
+            changed_params: self.changed_params,
+            truncated,
+            skipped_messages: self.skipped,
+        }
+    }
+}
+
 /// Reads a ULog file held in `data`.
 ///
 /// # Errors
 /// [`ULogError`].
 pub fn parse(data: &[u8]) -> Result<ULog<'_>, ULogError> {
-    if data.len() < 16 || !data.starts_with(&MAGIC) {
-        return Err(ULogError::BadHeader);
-    }
-    let version = data[7];
-    let start_us = u64::from_le_bytes(data[8..16].try_into().map_err(|_| ULogError::BadHeader)?);
-    let mut raw: HashMap<String, (Vec<RawField>, usize)> = HashMap::new();
-    let mut formats: HashMap<String, std::rc::Rc<Format>> = HashMap::new();
-    let mut topics: Vec<Topic<'_>> = Vec::new();
-    let mut by_id: HashMap<u16, usize> = HashMap::new();
-    let mut info = HashMap::new();
-    let mut initial_params = HashMap::new();
-    let mut changed_params = Vec::new();
-    let mut in_data = false;
-    let mut last_ts = 0u64;
+    let (version, start_us) = header(data)?;
+    let mut b = Builder::default();
+    let mut payloads: Vec<Vec<&[u8]>> = Vec::new();
     let mut truncated = false;
-    let mut skipped = 0usize;
     let mut pos = 16usize;
-    let mut order = 0usize;
     while pos < data.len() {
         let Some(size) = u16_at(data, pos) else {
             truncated = true;
@@ -439,111 +590,128 @@ pub fn parse(data: &[u8]) -> Result<ULog<'_>, ULogError> {
         };
         let offset = pos;
         pos = body_start + size as usize;
-        let short = |len: usize| ULogError::ShortMessage {
-            kind: kind as char,
-            offset,
-            len,
-        };
-        match kind {
-            b'B' => {}
-            b'F' => {
-                let text = std::str::from_utf8(body).map_err(|_| ULogError::BadFormat {
-                    offset,
-                    reason: "not UTF-8".into(),
-                })?;
-                let (name, fields) = parse_format_text(text, offset)?;
-                order += 1;
-                raw.insert(name, (fields, order));
+        if let Some(t) = b.message(kind, body, offset)? {
+            if payloads.len() <= t {
+                payloads.resize_with(t + 1, Vec::new);
             }
-            b'I' => {
-                if let Some((_, name, v)) = key_value(body) {
-                    info.insert(name.to_string(), v);
-                }
-            }
-            b'M' | b'Q' => {}
-            b'P' => {
-                let (ty, name, v) = key_value(body).ok_or_else(|| short(body.len()))?;
-                if let Some(v) = param_value(ty, v) {
-                    if in_data {
-                        changed_params.push((last_ts, name.to_string(), v));
-                    } else {
-                        initial_params.insert(name.to_string(), v);
-                    }
-                }
-            }
-            b'A' => {
-                in_data = true;
-                if body.len() < 3 {
-                    return Err(short(body.len()));
-                }
-                let multi_id = body[0];
-                let id = u16_at(body, 1).ok_or_else(|| short(body.len()))?;
-                let name = String::from_utf8_lossy(&body[3..]).to_string();
-                let format = match formats.get(&name) {
-                    Some(f) => f.clone(),
-                    None => {
-                        if !raw.contains_key(&name) {
-                            return Err(ULogError::UnknownTopic { name, offset });
-                        }
-                        let mut fields = Vec::new();
-                        let size = flatten(&raw, &name, "", 0, 0, &mut fields)
-                            .map_err(|reason| ULogError::BadFormat { offset, reason })?;
-                        let f = std::rc::Rc::new(Format {
-                            name: name.clone(),
-                            fields,
-                            size,
-                        });
-                        formats.insert(name.clone(), f.clone());
-                        f
-                    }
-                };
-                by_id.insert(id, topics.len());
-                topics.push(Topic {
-                    name,
-                    multi_id,
-                    format,
-                    data: Vec::new(),
-                });
-            }
-            b'R' => {
-                if let Some(id) = u16_at(body, 0) {
-                    by_id.remove(&id);
-                }
-            }
-            b'D' => {
-                let id = u16_at(body, 0).ok_or_else(|| short(body.len()))?;
-                if let Some(&t) = by_id.get(&id) {
-                    let payload = &body[2..];
-                    if let Some(ts) = topics[t]
-                        .format
-                        .field("timestamp")
-                        .filter(|f| f.offset == 0 && f.prim == Prim::U64)
-                        .and_then(|_| payload.get(..8))
-                        .and_then(|b| b.try_into().ok())
-                        .map(u64::from_le_bytes)
-                    {
-                        last_ts = ts;
-                    }
-                    topics[t].data.push(payload);
-                } else {
-                    skipped += 1;
-                }
-            }
-            b'L' | b'C' | b'S' | b'O' => in_data = in_data || kind != b'S',
-            _ => skipped += 1,
+            payloads[t].push(&body[2..]);
         }
     }
-    Ok(ULog {
-        version,
-        start_us,
-        formats,
-        topics,
-        info,
-        initial_params,
-        changed_params,
-        truncated,
-        skipped_messages: skipped,
-    })
+    Ok(b.finish(version, start_us, payloads, truncated))
+}
+
+/// A ULog read from a stream by [`parse_from`]: the data of the topics it
+/// was asked to keep, owned; [`StreamedULog::view`] gives the [`ULog`].
+#[derive(Debug, Clone)]
+pub struct StreamedULog {
+    /// Everything but the data payloads.
+    meta: ULog<'static>,
+    /// Per subscription: its payloads end to end, and where each ends.
+    store: Vec<(Vec<u8>, Vec<usize>)>,
+    /// Bytes read from the stream.
+    pub bytes: u64,
+}
+
+impl StreamedULog {
+    /// The file as [`parse`] gives it, but with data only for the topics
+    /// kept (the others have none).
+    pub fn view(&self) -> ULog<'_> {
+        let mut u: ULog<'_> = self.meta.clone();
+        for (t, (bytes, ends)) in self.store.iter().enumerate() {
+            let mut start = 0;
+            u.topics[t].data = ends
+                .iter()
+                .map(|&end| {
+                    let s = &bytes[start..end];
+                    start = end;
+                    s
+                })
+                .collect();
+        }
+        u
+    }
+}
+
+/// Fills `buf` from `r` as far as the stream goes; returns how many bytes
+/// were read (fewer than `buf.len()` only at its end).
+fn read_full<R: std::io::Read>(r: &mut R, buf: &mut [u8]) -> std::io::Result<usize> {
+    let mut got = 0;
+    while got < buf.len() {
+        match r.read(&mut buf[got..]) {
+            Ok(0) => break,
+            Ok(n) => got += n,
+            Err(e) if e.kind() == std::io::ErrorKind::Interrupted => {}
+            Err(e) => return Err(e),
+        }
+    }
+    Ok(got)
+}
+
+/// Reads a ULog from a stream (a file, a pipe, standard input) without
+/// holding it: one message at a time (at most 65 538 bytes), keeping the
+/// data payloads only of the topics whose name `keep` accepts. Everything
+/// else — formats, subscriptions, information, parameters, the counts —
+/// is what [`parse`] gives on the whole file (compared in
+/// `crates/magcal-io/tests/px4_logs.rs`), so memory grows with the kept
+/// topics, not with the log.
+///
+/// # Errors
+/// The stream's read error (outer), or [`ULogError`] (inner).
+pub fn parse_from<R: std::io::Read>(
+    mut src: R,
+    keep: &dyn Fn(&str) -> bool,
+) -> std::io::Result<Result<StreamedULog, ULogError>> {
+    let mut head = [0u8; 16];
+    let n = read_full(&mut src, &mut head)?;
+    let (version, start_us) = match header(&head[..n]) {
+        Ok(h) => h,
+        Err(e) => return Ok(Err(e)),
+    };
+    let mut b = Builder::default();
+    let mut store: Vec<(Vec<u8>, Vec<usize>)> = Vec::new();
+    let mut kept: Vec<bool> = Vec::new();
+    let mut body = vec![0u8; usize::from(u16::MAX)];
+    let truncated;
+    let mut pos = 16usize;
+    loop {
+        let mut mh = [0u8; 3];
+        let got = read_full(&mut src, &mut mh)?;
+        if got < 3 {
+            truncated = got > 0;
+            pos += got;
+            break;
+        }
+        let size = usize::from(u16::from_le_bytes([mh[0], mh[1]]));
+        let got = read_full(&mut src, &mut body[..size])?;
+        if got < size {
+            truncated = true;
+            pos += 3 + got;
+            break;
+        }
+        let offset = pos;
+        pos += 3 + size;
+        let body = &body[..size];
+        match b.message(mh[2], body, offset) {
+            Ok(Some(t)) => {
+                while kept.len() < b.subscriptions.len() {
+                    kept.push(keep(&b.subscriptions[kept.len()].0));
+                    store.push((Vec::new(), Vec::new()));
+                }
+                if kept[t] {
+                    let (bytes, ends) = &mut store[t];
+                    bytes.extend_from_slice(&body[2..]);
+                    ends.push(bytes.len());
+                }
+            }
+            Ok(None) => {}
+            Err(e) => return Ok(Err(e)),
+        }
+    }
+    Ok(Ok(StreamedULog {
+        meta: b.finish(version, start_us, Vec::new(), truncated),
+        store,
+        bytes: pos as u64,
+    }))
 }
 
 #[cfg(test)]

@@ -11,6 +11,7 @@ use std::path::PathBuf;
 use magcal_io::ardupilot::{self, CompassParams, ReadOptions};
 use magcal_io::dataflash::{DataFlashError, Parser};
 use magcal_io::dataflash_stream::StreamParser;
+use magcal_io::input::ShortReads;
 
 fn fixture() -> Vec<u8> {
     let p = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
@@ -101,18 +102,6 @@ fn the_stream_parser_yields_the_in_memory_parsers_messages() {
     }
 }
 
-/// A reader that hands out a few bytes at a time, as a pipe does.
-struct Trickle<'a>(&'a [u8], usize);
-
-impl Read for Trickle<'_> {
-    fn read(&mut self, buf: &mut [u8]) -> std::io::Result<usize> {
-        let n = buf.len().min(self.1).min(self.0.len());
-        buf[..n].copy_from_slice(&self.0[..n]);
-        self.0 = &self.0[n..];
-        Ok(n)
-    }
-}
-
 #[test]
 fn read_from_a_stream_is_read_of_the_bytes_bit_for_bit() {
     let data = fixture();
@@ -120,7 +109,7 @@ fn read_from_a_stream_is_read_of_the_bytes_bit_for_bit() {
         let opts = ReadOptions { compass };
         let want = format!("{:?}", ardupilot::read(&data, &opts).unwrap());
         for chunk in [1, 13, 4096] {
-            let got = ardupilot::read_from(Trickle(&data, chunk), &opts).unwrap();
+            let got = ardupilot::read_from(ShortReads::new(&data, &[chunk]), &opts).unwrap();
             assert_eq!(format!("{:?}", got.unwrap()), want, "compass {compass:?}");
         }
     }
@@ -155,7 +144,7 @@ fn the_calibration_input_of_a_simulated_log_is_the_in_memory_read() {
     ardupilot::write_simulated(&mut buf, &s, &params, 50.0).unwrap();
     let want = ardupilot::read(&buf, &ReadOptions::default()).unwrap();
     let got = magcal_io::input::read_stream(
-        Trickle(&buf, 333),
+        ShortReads::new(&buf, &[333]),
         &magcal_io::input::ReadOptions::default(),
     )
     .unwrap();

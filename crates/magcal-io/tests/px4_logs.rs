@@ -10,6 +10,7 @@
 
 use std::path::PathBuf;
 
+use magcal_io::input::ShortReads;
 use magcal_io::px4::{self, Px4Error, ReadOptions, Source};
 use magcal_io::ulog;
 
@@ -172,4 +173,78 @@ fn damaged_ulogs_never_panic() {
     let e = px4::read(&data[..5000], &ReadOptions::default()).unwrap_err();
     assert!(matches!(e, Px4Error::Truncated { bytes: 5000 }), "{e}");
     assert_eq!(e.exit_code(), 2);
+}
+
+/// The streamed read (`px4::read_from`, which keeps only the topics it
+/// uses) gives what the whole read gives, bit for bit — the whole file,
+/// every compass, cut at many places, read a few bytes at a time — and
+/// the streamed parse keeps the same subscriptions, parameters and
+/// information, with data only for `px4::TOPICS`.
+#[test]
+fn the_streamed_read_gives_the_whole_read() {
+    let data = fixture();
+    let s = ulog::parse_from(ShortReads::new(&data, &[1, 2, 0, 7, 3]), &|name| {
+        px4::TOPICS.contains(&name)
+    })
+    .unwrap()
+    .unwrap();
+    assert_eq!(s.bytes, data.len() as u64);
+    let (whole, streamed) = (ulog::parse(&data).unwrap(), s.view());
+    assert_eq!(whole.topics.len(), streamed.topics.len());
+    let mut kept = 0;
+    for (a, b) in whole.topics.iter().zip(&streamed.topics) {
+        assert_eq!(
+            (&a.name, a.multi_id, &a.format),
+            (&b.name, b.multi_id, &b.format)
+        );
+        if px4::TOPICS.contains(&a.name.as_str()) {
+            assert_eq!(a.data, b.data, "{}", a.name);
+            kept += a.data.len();
+        } else {
+            assert!(b.data.is_empty(), "{} was kept", a.name);
+        }
+    }
+    assert!(kept > 300, "only {kept} messages of the topics magcal uses");
+    assert_eq!(whole.initial_params, streamed.initial_params);
+    assert_eq!(whole.changed_params, streamed.changed_params);
+    assert_eq!(whole.info, streamed.info);
+    assert_eq!(whole.formats, streamed.formats);
+    assert_eq!(
+        (
+            whole.version,
+            whole.start_us,
+            whole.truncated,
+            whole.skipped_messages
+        ),
+        (
+            streamed.version,
+            streamed.start_us,
+            streamed.truncated,
+            streamed.skipped_messages
+        )
+    );
+    let cuts = [
+        0,
+        5,
+        16,
+        17,
+        18,
+        19,
+        400,
+        data.len() / 3,
+        data.len() / 2,
+        data.len() - 1,
+    ];
+    for compass in [None, Some(0), Some(1), Some(5)] {
+        let o = ReadOptions { compass };
+        for &n in cuts.iter().chain([data.len()].iter()) {
+            let a = format!("{:?}", px4::read(&data[..n], &o));
+            let b = px4::read_from(ShortReads::new(&data[..n], &[n % 7, 5, 4096]), &o).unwrap();
+            assert_eq!(
+                a,
+                format!("{b:?}"),
+                "compass {compass:?}, the first {n} bytes"
+            );
+        }
+    }
 }

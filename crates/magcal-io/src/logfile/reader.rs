@@ -542,33 +542,7 @@ mod tests {
         assert_eq!(r.stats().sequence_gaps, 199_999); // all seq 0
     }
 
-    /// A reader that hands out its bytes in the given read sizes (cycled),
-    /// then fails with `fail` if set instead of reporting the end.
-    struct Chunked<'a> {
-        bytes: &'a [u8],
-        sizes: Vec<usize>,
-        k: usize,
-        fail: Option<io::ErrorKind>,
-    }
-    impl Read for Chunked<'_> {
-        fn read(&mut self, buf: &mut [u8]) -> io::Result<usize> {
-            if self.bytes.is_empty() {
-                return match self.fail {
-                    Some(kind) => Err(kind.into()),
-                    None => Ok(0),
-                };
-            }
-            let size = self.sizes[self.k % self.sizes.len()];
-            self.k += 1;
-            if size == 0 {
-                return Err(io::ErrorKind::Interrupted.into());
-            }
-            let n = size.min(buf.len()).min(self.bytes.len());
-            buf[..n].copy_from_slice(&self.bytes[..n]);
-            self.bytes = &self.bytes[n..];
-            Ok(n)
-        }
-    }
+    use crate::input::ShortReads;
 
     /// Records spanning several blocks come out whole, and the counts are
     /// those of a record-by-record read.
@@ -597,12 +571,8 @@ mod tests {
     fn read_error_ends_the_stream_after_the_complete_records() {
         let b = sample_file(10);
         let cut = b.len() - 3 * RECORD_LEN_ADIS16480 - 5;
-        let src = Chunked {
-            bytes: &b[..cut],
-            sizes: vec![100, 0, 7],
-            k: 0,
-            fail: Some(io::ErrorKind::ConnectionReset),
-        };
+        let src =
+            ShortReads::new(&b[..cut], &[100, 0, 7]).failing_with(io::ErrorKind::ConnectionReset);
         let mut r = LogReader::new(src).unwrap();
         assert_eq!(r.by_ref().count(), 6);
         assert_eq!(r.next(), None);
@@ -630,7 +600,7 @@ mod tests {
             b.truncate(b.len() - cut.min(b.len() - hl));
             let mut whole = LogReader::new(b.as_slice()).unwrap();
             let want: Vec<Record> = whole.by_ref().collect();
-            let src = Chunked { bytes: &b, sizes, k: 0, fail: None };
+            let src = ShortReads::new(&b, &sizes);
             let mut r = LogReader::new(src).unwrap();
             let got: Vec<Record> = r.by_ref().collect();
             prop_assert_eq!(got, want);
