@@ -12,11 +12,14 @@ pub fn run(data: &[u8]) {
         assert_eq!(s.lines.len(), s.mag.len());
         let _ = s.input();
     }
-    // Streamed in tiny chunks: the same samples and the same error as the
-    // whole read while nothing is condensed (quoted fields may hold a
-    // newline, which a chunk boundary splits: not compared).
+    // Streamed in small chunks (whole lines of at least a sixteenth of the
+    // input, at least 7 bytes: every chunk boundary the fuzzer can place):
+    // the same samples and the same error as the whole read while nothing
+    // is condensed (quoted fields may hold a newline, which a chunk
+    // boundary splits: not compared).
+    let chunk = (data.len() / 16).max(7);
     let whole = magcal_io::csv_input::read(data);
-    let streamed = magcal_io::csv_stream::read_reduced_with(data, 1 << 20, 7);
+    let streamed = magcal_io::csv_stream::read_reduced_with(data, 1 << 20, chunk);
     if !data.contains(&b'"') && !data.contains(&b'\r') {
         match (&whole, &streamed) {
             (Ok(a), Ok(b)) => assert_eq!(a, b),
@@ -24,7 +27,7 @@ pub fn run(data: &[u8]) {
             _ => panic!("whole {whole:?} but streamed {streamed:?}"),
         }
     }
-    if let Ok(s) = magcal_io::csv_stream::read_reduced_with(data, 4, 7) {
+    if let Ok(s) = magcal_io::csv_stream::read_reduced_with(data, 4, chunk) {
         assert!(s.mag.iter().flatten().all(|v| v.is_finite()), "{s:?}");
         assert!(s.mag.len() <= 4);
     }

@@ -364,17 +364,31 @@ impl<'a> LineIndex<'a> {
     }
 }
 
-/// The separator: `,` unless the header row (the first line that is not
-/// blank or a comment) has none but has `;` or a tab.
-fn delimiter(bytes: &[u8]) -> u8 {
-    let header = bytes
-        .split(|b| *b == b'\n')
-        .map(|l| l.strip_prefix(b"\xEF\xBB\xBF").unwrap_or(l))
-        .find(|l| {
-            let t = l.trim_ascii();
-            !t.is_empty() && t[0] != b'#'
+/// The header row of `bytes`: the first line that is neither blank nor a
+/// comment, as the csv crate reads them — a comment is a line whose first
+/// byte is `#` (not one indented by blanks), a blank line holds only
+/// whitespace. `at_start`: `bytes` begin the input, where a byte-order
+/// mark is not part of the first line (elsewhere it is, as for the csv
+/// crate: a line starting with one is not a comment). `None` when there
+/// is no such line.
+pub(crate) fn header_line(bytes: &[u8], at_start: bool) -> Option<&[u8]> {
+    bytes
+        .split_inclusive(|b| *b == b'\n')
+        .enumerate()
+        .map(|(i, l)| {
+            if i == 0 && at_start {
+                l.strip_prefix(b"\xEF\xBB\xBF").unwrap_or(l)
+            } else {
+                l
+            }
         })
-        .unwrap_or(b"");
+        .find(|l| !l.trim_ascii().is_empty() && l.first() != Some(&b'#'))
+}
+
+/// The separator: `,` unless the header row ([`header_line`]) has none
+/// but has `;` or a tab.
+fn delimiter(bytes: &[u8]) -> u8 {
+    let header = header_line(bytes, true).unwrap_or(b"");
     if header.contains(&b',') {
         b','
     } else if header.contains(&b';') {

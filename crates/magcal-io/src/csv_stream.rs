@@ -67,26 +67,10 @@ fn fill<R: BufRead>(r: &mut R, buf: &mut Vec<u8>, chunk: usize) -> Result<(u64, 
     Ok((lines, false))
 }
 
-/// The header row (the first line that is neither blank nor a comment)
-/// of `bytes`, with its newline; `None` when there is none yet.
-/// `at_start`: `bytes` begin the input, where a byte-order mark is not part
-/// of the first line (elsewhere it is, as for the csv crate: a line
-/// starting with one is not a comment).
+/// The header row of `bytes` ([`crate::csv_input::header_line`]) with its
+/// newline; `None` when there is none yet.
 fn header_row(bytes: &[u8], at_start: bool) -> Option<Vec<u8>> {
-    let line = bytes
-        .split_inclusive(|b| *b == b'\n')
-        .enumerate()
-        .find(|(i, l)| {
-            let l = if *i == 0 && at_start {
-                l.strip_prefix(b"\xEF\xBB\xBF").unwrap_or(l)
-            } else {
-                l
-            };
-            let t = l.trim_ascii();
-            !t.is_empty() && t[0] != b'#'
-        })?
-        .1;
-    let mut h = line.to_vec();
+    let mut h = crate::csv_input::header_line(bytes, at_start)?.to_vec();
     if !h.ends_with(b"\n") {
         h.push(b'\n');
     }
