@@ -68,12 +68,11 @@ fn heading(sim: &Simulation, method: Method) -> (f64, Option<magcal_core::method
 const SEEDS: u64 = 4;
 
 /// Every case of docs/accuracy.md: σ_w within ±30 % of the simulated one
-/// for every turn (measured 0.90–1.08); the weighting lowers the mean
-/// heading error of `mle` to below 0.8 of the unweighted one (measured
-/// 0.57–0.75); against `full` it is at most 2 times `full` (measured
-/// 1.00–1.70: with a fast wobble `mle` is about as good as `full`, with a
-/// slow one — correlation time 1/5 of a turn — worse; see
-/// docs/accuracy.md, the "not worse than full" is not met there).
+/// for every turn (measured 0.95–1.06); the weighting lowers the mean
+/// heading error of `mle` to below 0.7 of the unweighted one (measured
+/// 0.45–0.56); against `full` it is at most 1.4 times `full` (measured
+/// 0.95–1.24 with the long-run weighting of correlated wobble, 1.00–1.70
+/// with the white-noise weighting before it; docs/accuracy.md).
 #[test]
 fn wobble_is_estimated_within_30_percent_and_weighting_it_helps() {
     println!(
@@ -118,11 +117,11 @@ fn wobble_is_estimated_within_30_percent_and_weighting_it_helps() {
                 "| {rms} | {corr} | {t_sum:.3} | {s_sum:.3} | {worst:.2} | {e_mle:.3} | {e_plain:.3} | {e_full:.3} |"
             );
             assert!(
-                e_mle < 0.8 * e_plain,
+                e_mle < 0.7 * e_plain,
                 "rms {rms} corr {corr}: mle {e_mle:.4} deg, unweighted {e_plain:.4} deg"
             );
             assert!(
-                e_mle < 2.0 * e_full,
+                e_mle < 1.4 * e_full,
                 "rms {rms} corr {corr}: mle {e_mle:.4} deg, full {e_full:.4} deg"
             );
         }

@@ -27,9 +27,18 @@
 //! turn has significant wobble the unweighted estimate is returned
 //! unchanged (bit for bit), so clean turns stay at the Cramér–Rao bound.
 //!
+//! A hand's sway is not white: it is correlated from sample to sample over
+//! a good part of a turn, and such samples do not average out as white
+//! noise of the same variance would. The weighting therefore uses the
+//! wobble's long-run variance, `g_k σ_w,k²` with `g_k = (1 + ρ_k)/(1 − ρ_k)`
+//! for the lag-1 autocorrelation `ρ_k` of the turn's wobble (that of a
+//! first-order autoregressive process; at most `n_k / 3` and at most
+//! [`MAX_LONG_RUN_FACTOR`]), measured from the same held-component
+//! residuals.
+//!
 //! Otherwise the fit is repeated with every residual whitened,
 //! `r̃_i = P_i r_i`, `P_i = I − (1 − f_i) m̂_i m̂_iᵀ`,
-//! `f_i = σ / √(σ² + σ_w,k² |m_i|²)` (iteratively reweighted: `m̂_i`, `f_i`
+//! `f_i = σ / √(σ² + g_k σ_w,k² |m_i|²)` (iteratively reweighted: `m̂_i`, `f_i`
 //! are held for one Levenberg–Marquardt run and re-estimated after it,
 //! until `σ_w` changes by less than 1 %, at most [`MAX_REWEIGHTS`] runs).
 //! The headings are projected out under the same weights (the nearest point
@@ -48,6 +57,17 @@ use crate::geometry::Axis;
 /// Reweighted Levenberg–Marquardt runs at most.
 pub const MAX_REWEIGHTS: usize = 6;
 
+/// The largest factor by which a turn's correlated wobble inflates its
+/// variance in the weighting ([`TurnWobble::long_run_factor`]). Measured
+/// on the simulator's Ornstein–Uhlenbeck tilt (docs/accuracy.md, "Hand
+/// wobble"; seeds 100–103): the factors measured there are 30–95, and
+/// using them in full helps a small wobble (0.5° rms) most but makes a
+/// large one (2° rms, where the first-order wobble model is least exact
+/// and the reweighting does not settle) worse than `full`; capped at 10,
+/// 15 or 20 every case improves on the white-noise weighting, 15 had the
+/// smallest worst ratio to `full` (1.24).
+pub const MAX_LONG_RUN_FACTOR: f64 = 15.0;
+
 /// The wobble of one turn.
 #[derive(Debug, Clone, PartialEq)]
 #[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
@@ -63,6 +83,13 @@ pub struct TurnWobble {
     pub variance_ratio: f64,
     /// Whether the ratio exceeded `1 + 4 √(2 / samples)`.
     pub significant: bool,
+    /// Lag-1 autocorrelation of the wobble from sample to sample (0 when
+    /// not significant).
+    pub correlation: f64,
+    /// Its long-run variance over its variance, `(1 + ρ)/(1 − ρ)` capped
+    /// at `samples / 3`: the factor by which the weighting inflates `σ_w²`
+    /// (1 when not significant).
+    pub long_run_factor: f64,
 }
 
 /// The wobble estimate of a three-turn fit.
@@ -272,8 +299,9 @@ fn decompose(problem: &Problem, res: &MleResult) -> Vec<Part> {
 /// The variance of a turn's held-component residual about its fit by
 /// `a + b cos ψ + c sin ψ` (`n − 3` degrees of freedom): what a constant
 /// tilt of the turn (a first harmonic in ψ) and a shift of its height
-/// would leave is not wobble.
-fn harmonic_residual_variance(turn: &[&Part]) -> f64 {
+/// would leave is not wobble; and the lag-1 autocovariance of that
+/// residual in sample order.
+fn harmonic_residual_variance(turn: &[&Part]) -> (f64, f64) {
     let mut ata = nalgebra::Matrix3::<f64>::zeros();
     let mut aty = Vector3::<f64>::zeros();
     for p in turn {
@@ -282,17 +310,51 @@ fn harmonic_residual_variance(turn: &[&Part]) -> f64 {
         aty += row * p.held;
     }
     let Some(coef) = ata.try_inverse().map(|inv| inv * aty) else {
-        return f64::NAN;
+        return (f64::NAN, f64::NAN);
     };
-    let ss: f64 = turn
+    let e: Vec<f64> = turn
         .iter()
-        .map(|p| (p.held - coef.dot(&Vector3::new(1.0, p.psi.cos(), p.psi.sin()))).powi(2))
-        .sum();
-    ss / (turn.len() - 3) as f64
+        .map(|p| p.held - coef.dot(&Vector3::new(1.0, p.psi.cos(), p.psi.sin())))
+        .collect();
+    let ss: f64 = e.iter().map(|v| v * v).sum();
+    let lag1: f64 = e.windows(2).map(|w| w[0] * w[1]).sum();
+    (
+        ss / (turn.len() - 3) as f64,
+        lag1 / (turn.len() - 1).max(1) as f64,
+    )
 }
 
-/// The wobble estimate at `res` (not weighted), and the per-turn `σ_w`
-/// (radians) in turn-index order.
+/// How much a turn's wobble counts against its held component, from the
+/// lag-1 autocorrelation `ρ` of the wobble (the held residual's lag-1
+/// autocovariance over its wobble variance; the sensor noise is white):
+/// the long-run variance of a first-order autoregressive process over its
+/// variance, `(1 + ρ) / (1 − ρ)`, at most `n / 3` (a turn of `n` samples
+/// has at least three independent wobble samples left after its harmonic
+/// fit) and at most [`MAX_LONG_RUN_FACTOR`]. A slow sway is a tilt that changes a few times per turn: its
+/// samples do not average out as white noise would, and weighting them as
+/// if they did makes the held components pull the shape of the fit.
+/// Returns `(ρ, factor)`.
+fn long_run_factor(lag1: f64, wobble_var: f64, n: usize) -> (f64, f64) {
+    let rho = if wobble_var > 0.0 {
+        (lag1 / wobble_var).clamp(0.0, 1.0)
+    } else {
+        0.0
+    };
+    let cap = (n as f64 / 3.0).clamp(1.0, MAX_LONG_RUN_FACTOR);
+    let factor = if rho < 1.0 {
+        ((1.0 + rho) / (1.0 - rho)).min(cap)
+    } else {
+        cap
+    };
+    (
+        if rho.is_finite() { rho } else { 0.0 },
+        if factor.is_finite() { factor } else { 1.0 },
+    )
+}
+
+/// The wobble estimate at `res` (not weighted), and per turn in
+/// turn-index order the wobble the weighting uses: `σ_w` (radians) times
+/// the square root of its [`long_run_factor`].
 fn estimate(problem: &Problem, res: &MleResult) -> (Wobble, [f64; 3]) {
     let parts = decompose(problem, res);
     let n = parts.len() as f64;
@@ -300,6 +362,7 @@ fn estimate(problem: &Problem, res: &MleResult) -> (Wobble, [f64; 3]) {
     let sigma2 = normal / (n - 0.5 * super::N_GLOBALS as f64).max(1.0);
     let mut turns = Vec::new();
     let mut sw = [0.0; 3];
+    let mut lr = [1.0; 3];
     for axis in Axis::ALL {
         let k = axis.index();
         let turn: Vec<&Part> = parts.iter().filter(|p| p.k == k).collect();
@@ -307,7 +370,7 @@ fn estimate(problem: &Problem, res: &MleResult) -> (Wobble, [f64; 3]) {
         if nk < 4 {
             continue;
         }
-        let var = harmonic_residual_variance(&turn);
+        let (var, lag1) = harmonic_residual_variance(&turn);
         let mm = turn.iter().map(|p| p.mm).sum::<f64>() / nk as f64;
         let ratio = if sigma2 > 0.0 {
             var / sigma2
@@ -320,13 +383,21 @@ fn estimate(problem: &Problem, res: &MleResult) -> (Wobble, [f64; 3]) {
         } else {
             0.0
         };
+        let (correlation, factor) = if significant {
+            long_run_factor(lag1, var - sigma2, nk)
+        } else {
+            (0.0, 1.0)
+        };
         sw[k] = s;
+        lr[k] = factor;
         turns.push(TurnWobble {
             axis,
             samples: nk,
             sigma_w_deg: s.to_degrees(),
             variance_ratio: ratio,
             significant,
+            correlation,
+            long_run_factor: factor,
         });
     }
     let w = Wobble {
@@ -335,7 +406,7 @@ fn estimate(problem: &Problem, res: &MleResult) -> (Wobble, [f64; 3]) {
         weighted: false,
         reweights: 0,
     };
-    (w, sw)
+    (w, [0, 1, 2].map(|k| sw[k] * lr[k].sqrt()))
 }
 
 /// The whitening of every sample at `res` for the noise `σ` and the
