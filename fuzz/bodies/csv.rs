@@ -7,7 +7,8 @@
 
 /// Runs one input: returns normally, or panics on a bug.
 pub fn run(data: &[u8]) {
-    if let Ok(s) = magcal_io::csv_input::read(data) {
+    let whole = magcal_io::csv_input::read(data);
+    if let Ok(s) = &whole {
         assert!(s.mag.iter().flatten().all(|v| v.is_finite()), "{s:?}");
         assert_eq!(s.lines.len(), s.mag.len());
         let _ = s.input();
@@ -18,7 +19,6 @@ pub fn run(data: &[u8]) {
     // is condensed (quoted fields may hold a newline, which a chunk
     // boundary splits: not compared).
     let chunk = (data.len() / 16).max(7);
-    let whole = magcal_io::csv_input::read(data);
     let streamed = magcal_io::csv_stream::read_reduced_with(data, 1 << 20, chunk);
     if !data.contains(&b'"') && !data.contains(&b'\r') {
         match (&whole, &streamed) {
