@@ -120,7 +120,9 @@ pub fn quality(q: &QualityInput<'_>) -> Quality {
                 .collect();
             let m = vert.iter().sum::<f64>() / vert.len() as f64;
             let j = vert.iter().map(|x| (x - m).powi(2)).sum::<f64>() / vert.len() as f64;
-            let tilt_deg = q.accel.map(|a| {
+            // None when no sample of the turn has a usable accelerometer
+            // reading (all zero or not finite).
+            let tilt_deg = q.accel.and_then(|a| {
                 let t: Vec<f64> = idx
                     .iter()
                     .map(|&i| {
@@ -129,7 +131,7 @@ pub fn quality(q: &QualityInput<'_>) -> Quality {
                     })
                     .filter(|v| v.is_finite())
                     .collect();
-                t.iter().sum::<f64>() / t.len() as f64
+                (!t.is_empty()).then(|| t.iter().sum::<f64>() / t.len() as f64)
             });
             turns.push(TurnQuality {
                 axis,
