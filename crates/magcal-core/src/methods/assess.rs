@@ -147,21 +147,24 @@ pub fn quality(q: &QualityInput<'_>) -> Quality {
         per_turn.iter().copied().fold(f64::NEG_INFINITY, f64::max)
             - per_turn.iter().copied().fold(f64::INFINITY, f64::min)
     });
-    let inclination_deg = q.inclination.map(f64::to_degrees).or_else(|| {
-        if let Some(a) = q.accel {
-            let dots: Vec<f64> = v
-                .iter()
-                .zip(a)
-                .map(|(y, s)| y.dot(&(-Vector3::from(*s).normalize())) / y.norm())
-                .filter(|v| v.is_finite())
-                .collect();
-            Some(median(&dots).clamp(-1.0, 1.0).asin().to_degrees())
-        } else if !per_turn.is_empty() {
-            Some(per_turn.iter().sum::<f64>() / per_turn.len() as f64)
-        } else {
-            None
-        }
+    // From the accelerometer where one has usable readings (not all zero
+    // or non-finite), else from the turns.
+    let from_accel = q.accel.and_then(|a| {
+        let dots: Vec<f64> = v
+            .iter()
+            .zip(a)
+            .map(|(y, s)| y.dot(&(-Vector3::from(*s).normalize())) / y.norm())
+            .filter(|v| v.is_finite())
+            .collect();
+        (!dots.is_empty()).then(|| median(&dots).clamp(-1.0, 1.0).asin().to_degrees())
     });
+    let inclination_deg = q
+        .inclination
+        .map(f64::to_degrees)
+        .or(from_accel)
+        .or_else(|| {
+            (!per_turn.is_empty()).then(|| per_turn.iter().sum::<f64>() / per_turn.len() as f64)
+        });
     Quality {
         residual_rms,
         field_strength: mean * q.scale,
