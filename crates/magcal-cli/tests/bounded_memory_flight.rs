@@ -14,6 +14,27 @@ use common::{pipe_into_calibrate, stream_bytes, test_data};
 /// reader holding the stream (512 MiB by default) would need far more.
 const PEAK_LIMIT_KB: u64 = 32 * 1024;
 
+/// Pipes `head`, then `unit` repeated to `total` bytes, into `magcal
+/// calibrate -`: the whole stream is read, the refusal (exit 1) says
+/// `refusal`, and the peak resident memory stays under [`PEAK_LIMIT_KB`].
+fn read_to_the_end_in_bounded_memory(head: Vec<u8>, unit: &[u8], total: u64, refusal: &str) {
+    let p = pipe_into_calibrate(head, unit, total);
+    assert!(
+        p.sent >= total,
+        "magcal stopped reading after {} bytes: {}",
+        p.sent,
+        p.stderr
+    );
+    assert_eq!(p.code, Some(1), "{}", p.stderr);
+    assert!(p.stderr.contains(refusal), "{}", p.stderr);
+    assert!(p.peak_kb > 0, "VmHWM was never read");
+    assert!(
+        p.peak_kb < PEAK_LIMIT_KB,
+        "peak resident memory {} MB",
+        p.peak_kb / 1024
+    );
+}
+
 /// The real fixture (pymavlink's test log: FMT, PARM, 8 records of each
 /// compass) followed by `MAGCAL_STREAM_BYTES` (default 512 MiB) of one of
 /// its own messages that the reader decodes and drops (not MAG, IMU, GPS,
@@ -45,21 +66,7 @@ fn a_long_dataflash_stream_is_read_in_bounded_memory() {
         }
         found.expect("a message to repeat")
     };
-    let p = pipe_into_calibrate(fixture, &filler, total);
-    assert!(
-        p.sent >= total,
-        "magcal stopped reading after {} bytes: {}",
-        p.sent,
-        p.stderr
-    );
-    assert_eq!(p.code, Some(1), "{}", p.stderr);
-    assert!(p.stderr.contains("only 8 samples"), "{}", p.stderr);
-    assert!(p.peak_kb > 0, "VmHWM was never read");
-    assert!(
-        p.peak_kb < PEAK_LIMIT_KB,
-        "peak resident memory {} MB",
-        p.peak_kb / 1024
-    );
+    read_to_the_end_in_bounded_memory(fixture, &filler, total, "only 8 samples");
 }
 
 /// The first data message (`D`) of the ULog `log` whose topic `wanted`
@@ -102,19 +109,5 @@ fn a_long_ulog_stream_is_read_in_bounded_memory() {
     let (filler, topic) = ulog_data_message(&fixture, |n| !magcal_io::px4::TOPICS.contains(&n))
         .expect("a data message of a topic magcal does not use");
     assert!(filler.len() > 20, "{topic}: {} bytes", filler.len());
-    let p = pipe_into_calibrate(fixture, &filler, total);
-    assert!(
-        p.sent >= total,
-        "magcal stopped reading after {} bytes: {}",
-        p.sent,
-        p.stderr
-    );
-    assert_eq!(p.code, Some(1), "{}", p.stderr);
-    assert!(p.stderr.contains("only 6 samples"), "{}", p.stderr);
-    assert!(p.peak_kb > 0, "VmHWM was never read");
-    assert!(
-        p.peak_kb < PEAK_LIMIT_KB,
-        "peak resident memory {} MB",
-        p.peak_kb / 1024
-    );
+    read_to_the_end_in_bounded_memory(fixture, &filler, total, "only 6 samples");
 }
