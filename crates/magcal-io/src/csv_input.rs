@@ -329,6 +329,11 @@ impl<'a> LineIndex<'a> {
     fn line(&self, pos: Option<&csv::Position>) -> u64 {
         let Some(pos) = pos else { return 0 };
         let mut b = usize::try_from(pos.byte()).unwrap_or(usize::MAX);
+        // A byte-order mark starting the input is not part of a line (the
+        // csv crate may place the first record's start before it).
+        if b < 3 && self.bytes.starts_with(b"\xEF\xBB\xBF") {
+            b = 3;
+        }
         loop {
             match self.bytes.get(b) {
                 Some(b'\r' | b'\n') => b += 1,
