@@ -246,15 +246,23 @@ pub fn read_reduced_with<R: Read>(
         sink.add(s);
     }
     let mut buf = Vec::with_capacity(chunk_bytes.min(CHUNK_BYTES) + header.len() + 4096);
+    // A header row that starts with a byte-order mark (not at the start of
+    // the input: there the mark is not part of it) keeps it: a blank line
+    // before it keeps the csv crate from stripping it (it strips one only
+    // at the start of what it parses), as in the whole read.
+    let lead = usize::from(header.starts_with(b"\xEF\xBB\xBF"));
     while !eof {
         buf.clear();
+        if lead == 1 {
+            buf.push(b'\n');
+        }
         buf.extend_from_slice(&header);
         let before = lines;
         let (n, end) = fill(&mut r, &mut buf, chunk_bytes)?;
         lines += n;
         eof = end;
-        // Line 2 of the buffer is line `before + 1` of the input.
-        match parse_chunk(&buf, true, before - 1) {
+        // Line 2 + lead of the buffer is line `before + 1` of the input.
+        match parse_chunk(&buf, true, before - 1 - lead as u64) {
             Ok(s) => sink.add(s),
             // Only blank or comment lines in this chunk.
             Err(InputError::NoDataRows { .. }) => {}
