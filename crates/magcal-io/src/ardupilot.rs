@@ -397,9 +397,11 @@ fn time_us(m: &Message<'_>) -> Result<u64, DataFlashError> {
     })
 }
 
-/// Days since 1970-01-01 → (year, month, day) (proleptic Gregorian).
+/// Days since 1970-01-01 → (year, month, day) (proleptic Gregorian), for
+/// `z` within ±10⁹ days (clamped there: the callers pass GPS weeks and
+/// UTC times already checked to lie before the year 10000).
 pub fn civil_from_days(z: i64) -> (i32, u32, u32) {
-    let z = z + 719_468;
+    let z = z.clamp(-1_000_000_000, 1_000_000_000) + 719_468;
     let era = z.div_euclid(146_097);
     let doe = z.rem_euclid(146_097);
     let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
@@ -576,6 +578,10 @@ fn read_messages<P: Messages>(p: &mut P, opts: &ReadOptions) -> Result<FlightLog
                     m.get("GWk").and_then(|v| v.as_f64()),
                     m.get("GMS").and_then(|v| v.as_f64()),
                 ) && wk > 0.0
+                    // GWk is a uint16 week, GMS the milliseconds into it;
+                    // a field out of that range (a damaged log) is no date.
+                    && wk <= f64::from(u16::MAX)
+                    && (0.0..604_800_000.0).contains(&ms)
                 {
                     let days = GPS_EPOCH_DAYS + (wk as i64) * 7 + (ms as i64) / 86_400_000;
                     date = Some(civil_from_days(days));

@@ -308,11 +308,11 @@ struct LineIndex<'a> {
     bytes: &'a [u8],
     newlines: Vec<usize>,
     /// Lines of the input before `bytes` (a chunk of a streamed file).
-    offset: u64,
+    offset: i64,
 }
 
 impl<'a> LineIndex<'a> {
-    fn new(bytes: &'a [u8], offset: u64) -> Self {
+    fn new(bytes: &'a [u8], offset: i64) -> Self {
         let newlines = bytes
             .iter()
             .enumerate()
@@ -345,7 +345,7 @@ impl<'a> LineIndex<'a> {
                 _ => break,
             }
         }
-        1 + self.offset + self.newlines.partition_point(|&n| n < b) as u64
+        (1 + self.offset + self.newlines.partition_point(|&n| n < b) as i64).max(0) as u64
     }
 
     /// The csv error, with ragged rows reported at their true line.
@@ -410,11 +410,12 @@ fn parse(bytes: &[u8], require_mag: bool) -> Result<Samples, InputError> {
 }
 
 /// [`parse`] of a chunk of a streamed file whose line 1 is the input's line
-/// `line_offset + 1` ([`crate::csv_stream`]).
+/// `line_offset + 1` ([`crate::csv_stream`]; negative when the chunk
+/// starts with lines that are not the input's).
 pub(crate) fn parse_chunk(
     bytes: &[u8],
     require_mag: bool,
-    line_offset: u64,
+    line_offset: i64,
 ) -> Result<Samples, InputError> {
     let lines = LineIndex::new(bytes, line_offset);
     let delim = delimiter(bytes);

@@ -219,7 +219,7 @@ pub fn read_reduced_with<R: Read>(
         let (n, end) = fill(&mut r, &mut first, chunk_bytes)?;
         lines += n;
         eof = end;
-        match parse_chunk(&first, true, before) {
+        match parse_chunk(&first, true, before as i64) {
             Err(InputError::NoHeader) if !eof && header_row(&first, first_at_start).is_none() => {}
             Err(InputError::NoDataRows { header_line: h }) if !eof => {
                 header_line = h;
@@ -262,7 +262,7 @@ pub fn read_reduced_with<R: Read>(
         lines += n;
         eof = end;
         // Line 2 + lead of the buffer is line `before + 1` of the input.
-        match parse_chunk(&buf, true, before - 1 - lead as u64) {
+        match parse_chunk(&buf, true, before as i64 - 1 - lead as i64) {
             Ok(s) => sink.add(s),
             // Only blank or comment lines in this chunk.
             Err(InputError::NoDataRows { .. }) => {}

@@ -295,7 +295,9 @@ fn first_fix(u: &ULog<'_>) -> (Option<Location>, Option<(i32, u32, u32)>) {
                     let date = utc
                         .as_ref()
                         .map(|u| u[i])
-                        .filter(|&u| u > 0.0 && u.is_finite())
+                        // µs since 1970, before the year 10000 (a damaged
+                        // field is no date).
+                        .filter(|&u| u > 0.0 && u < 253_402_300_800e6)
                         .map(|u| crate::ardupilot::civil_from_days((u / 86_400e6).floor() as i64));
                     return (
                         Some(Location {
