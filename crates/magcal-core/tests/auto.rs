@@ -95,6 +95,7 @@ fn essence(mut c: Calibration) -> Calibration {
     // `auto`'s ranking of the ellipsoid models is part of its report.
     if let Some(ms) = &mut c.model_selection {
         ms.ranking = None;
+        ms.ranking_cv = None;
     }
     c
 }

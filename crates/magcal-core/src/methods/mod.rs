@@ -314,7 +314,7 @@ fn calibrate_auto(method: Method, input: &Input<'_>, opts: &Options) -> Result<C
     let mut refusals = Vec::new();
     let mut chosen: Option<Calibration> = None;
     // The ellipsoid ranking once: the candidates' order and the report's.
-    let (ranked, _) = ellipsoid_ranking(input, opts.robust, opts.selection.hold_threshold);
+    let (ranked, ranking_cv) = ellipsoid_ranking(input, opts.robust, opts.selection.hold_threshold);
     for m in candidates_from(input, &ranked) {
         if let Some(c) = &chosen {
             candidates.push(AutoCandidate {
@@ -387,6 +387,7 @@ fn calibrate_auto(method: Method, input: &Input<'_>, opts: &Options) -> Result<C
     cal.auto = Some(AutoReport { candidates });
     if let Some(ms) = &mut cal.model_selection {
         ms.ranking = Some(ranked.iter().map(|m| m.as_str().to_string()).collect());
+        ms.ranking_cv = Some(ranking_cv);
     }
     Ok(cal)
 }

@@ -80,6 +80,13 @@ pub struct ModelSelection {
     /// `auto`'s ranking of the ellipsoid models (its fallback order), best
     /// first; absent for a method asked by name.
     pub ranking: Option<Vec<String>>,
+    /// The evidence `ranking` was made from
+    /// ([`crate::fit::cv_held::cross_validate_as_fitted`] on the samples
+    /// the screening kept): the algebraic cross-validation, or, when the
+    /// coverage leaves a shape parameter undetermined, that of the held
+    /// fits — which `cv` (always algebraic) does not show. Absent for a
+    /// method asked by name.
+    pub ranking_cv: Option<CvReport>,
     /// How the ranking is made, in words.
     pub rule: String,
     /// The relative Cramér–Rao σ above which a shape parameter is held.
@@ -198,6 +205,7 @@ pub fn report(
         ModelSelection {
             cv,
             ranking: None,
+            ranking_cv: None,
             rule: RULE.into(),
             hold_threshold: opts.hold_threshold,
             parameters,
