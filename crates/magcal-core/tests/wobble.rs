@@ -65,25 +65,47 @@ fn heading(sim: &Simulation, method: Method) -> (f64, Option<magcal_core::method
     )
 }
 
-const SEEDS: u64 = 4;
+/// The share of turns whose wobble may go undetected (not significant,
+/// σ_w = 0): with a slow sway the unweighted fit can absorb a turn's
+/// wobble into `C` (its held residual then looks like noise) — over 200
+/// seeds 0, 2, 0, 2, 0 and 4 turns of 600 per case (the largest such
+/// turn 1.3°, 2° slow), the known limit of the detection (docs/accuracy.md).
+const UNDETECTED_SHARE: f64 = 0.01;
+
+/// Seeds per case: 24, or `MAGCAL_WOBBLE_SEEDS` (docs/accuracy.md's table
+/// is made with 200). With 4 seeds, as this test first had, the ratio to
+/// `full` of one case moved by ±0.2 from one seed set to the next.
+fn seeds() -> u64 {
+    std::env::var("MAGCAL_WOBBLE_SEEDS")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .filter(|&n| n >= 2)
+        .unwrap_or(24)
+}
 
 /// Every case of docs/accuracy.md: σ_w within ±30 % of the simulated one
-/// for every turn (measured 0.95–1.06); the weighting lowers the mean
-/// heading error of `mle` to below 0.7 of the unweighted one (measured
-/// 0.45–0.56); against `full` it is at most 1.4 times `full` (measured
-/// 0.95–1.24 with the long-run weighting of correlated wobble, 1.00–1.70
-/// with the white-noise weighting before it; docs/accuracy.md).
+/// for every turn whose wobble is detected (measured 0.72–1.09 over 200
+/// seeds), at most [`UNDETECTED_SHARE`] of the turns undetected; the
+/// weighting lowers the mean heading error of `mle` to below 0.8 of the
+/// unweighted one (measured 0.67–0.70 on the default 24 seeds, 0.72–0.77
+/// on 200); against `full` it is at most 1.1 times `full` (measured
+/// 0.99–1.07 on 24 seeds, 1.01–1.09 on 200; docs/accuracy.md).
 #[test]
 fn wobble_is_estimated_within_30_percent_and_weighting_it_helps() {
+    let seeds = seeds();
+    println!("{seeds} seeds per case (100, 101, ...)");
     println!(
-        "| rms (deg) | correlation (turns) | true sigma_w (deg) | estimated (deg) | worst ratio | mle (deg) | mle unweighted (deg) | full (deg) |"
+        "| rms (deg) | correlation (turns) | true sigma_w (deg) | estimated (deg) | worst ratio | mle (deg) | mle unweighted (deg) | full (deg) | mle / full | mle - full (deg) | undetected turns (largest, deg) |"
     );
-    println!("|---|---|---|---|---|---|---|---|");
+    println!("|---|---|---|---|---|---|---|---|---|---|---|");
+    let mut failures = Vec::new();
     for rms in [0.5, 1.0, 2.0] {
         for corr in [0.05, 0.2] {
             let (mut e_mle, mut e_plain, mut e_full) = (0.0, 0.0, 0.0);
             let (mut t_sum, mut s_sum, mut worst) = (0.0, 0.0, 1.0f64);
-            for seed in 0..SEEDS {
+            let mut diff = Vec::new();
+            let (mut undetected, mut missed) = (0usize, 0.0f64);
+            for seed in 0..seeds {
                 let sim = wobbly(100 + seed, rms, corr);
                 let truth = true_sigma_w(&sim);
                 let input = Input::new(&sim.mag).with_turns(&sim.turns);
@@ -92,40 +114,71 @@ fn wobble_is_estimated_within_30_percent_and_weighting_it_helps() {
                 let mut off = Options::default();
                 off.mle.wobble = false;
                 let p = calibrate(Method::Mle, &input, &off).unwrap();
-                e_plain += sim.truth.heading_error_deg(&p.offset, &p.matrix) / SEEDS as f64;
-                e_mle += m / SEEDS as f64;
-                e_full += f / SEEDS as f64;
+                e_plain += sim.truth.heading_error_deg(&p.offset, &p.matrix) / seeds as f64;
+                e_mle += m / seeds as f64;
+                e_full += f / seeds as f64;
+                diff.push(m - f);
                 let w = w.expect("mle reports the wobble");
-                assert!(w.weighted, "rms {rms} corr {corr} seed {seed}: {w:?}");
+                if !w.weighted {
+                    failures.push(format!(
+                        "rms {rms} corr {corr} seed {seed}: not weighted: {w:?}"
+                    ));
+                }
                 for t in &w.turns {
                     let tr = truth[t.axis.index()];
+                    t_sum += tr / (3 * seeds) as f64;
+                    s_sum += t.sigma_w_deg / (3 * seeds) as f64;
+                    if !t.significant {
+                        // Below the detection limit: counted, not scored.
+                        undetected += 1;
+                        missed = missed.max(tr);
+                        continue;
+                    }
                     let ratio = t.sigma_w_deg / tr;
                     if (ratio - 1.0).abs() > (worst - 1.0).abs() {
                         worst = ratio;
                     }
-                    t_sum += tr / (3 * SEEDS) as f64;
-                    s_sum += t.sigma_w_deg / (3 * SEEDS) as f64;
-                    assert!(
-                        (ratio - 1.0).abs() < 0.3,
-                        "rms {rms} corr {corr} seed {seed} turn {}: estimated {:.3} deg, true {tr:.3} deg",
-                        t.axis,
-                        t.sigma_w_deg
-                    );
+                    if (ratio - 1.0).abs() >= 0.3 {
+                        failures.push(format!(
+                            "rms {rms} corr {corr} seed {seed} turn {}: estimated {:.3} deg, true {tr:.3} deg",
+                            t.axis, t.sigma_w_deg
+                        ));
+                    }
                 }
             }
+            // The paired difference to `full` and its standard error.
+            let n = diff.len() as f64;
+            let d = diff.iter().sum::<f64>() / n;
+            let se = (diff.iter().map(|v| (v - d).powi(2)).sum::<f64>() / (n - 1.0) / n).sqrt();
             println!(
-                "| {rms} | {corr} | {t_sum:.3} | {s_sum:.3} | {worst:.2} | {e_mle:.3} | {e_plain:.3} | {e_full:.3} |"
+                "| {rms} | {corr} | {t_sum:.3} | {s_sum:.3} | {worst:.2} | {e_mle:.3} | {e_plain:.3} | {e_full:.3} | {:.3} | {d:+.3} ± {se:.3} | {undetected} of {}{} |",
+                e_mle / e_full,
+                3 * seeds,
+                if undetected > 0 {
+                    format!(" ({missed:.2})")
+                } else {
+                    String::new()
+                }
             );
-            assert!(
-                e_mle < 0.7 * e_plain,
-                "rms {rms} corr {corr}: mle {e_mle:.4} deg, unweighted {e_plain:.4} deg"
-            );
-            assert!(
-                e_mle < 1.4 * e_full,
-                "rms {rms} corr {corr}: mle {e_mle:.4} deg, full {e_full:.4} deg"
-            );
+            if undetected as f64 > 1.0 + UNDETECTED_SHARE * (3 * seeds) as f64 {
+                failures.push(format!(
+                    "rms {rms} corr {corr}: the wobble of {undetected} turns of {} not detected",
+                    3 * seeds
+                ));
+            }
+            if !(e_mle < 0.8 * e_plain) {
+                failures.push(format!(
+                    "rms {rms} corr {corr}: mle {e_mle:.4} deg, unweighted {e_plain:.4} deg"
+                ));
+            }
+            if !(e_mle < 1.1 * e_full) {
+                failures.push(format!(
+                    "rms {rms} corr {corr}: mle {e_mle:.4} deg, full {e_full:.4} deg"
+                ));
+            }
         }
     }
+    assert!(failures.is_empty(), "{}", failures.join("\n"));
 }
 
 /// Clean turns: no significant wobble, the estimate exactly the

@@ -60,13 +60,15 @@ pub const MAX_REWEIGHTS: usize = 6;
 /// The largest factor by which a turn's correlated wobble inflates its
 /// variance in the weighting ([`TurnWobble::long_run_factor`]). Measured
 /// on the simulator's Ornstein–Uhlenbeck tilt (docs/accuracy.md, "Hand
-/// wobble"; seeds 100–103): the factors measured there are 30–95, and
-/// using them in full helps a small wobble (0.5° rms) most but makes a
-/// large one (2° rms, where the first-order wobble model is least exact
-/// and the reweighting does not settle) worse than `full`; capped at 10,
-/// 15 or 20 every case improves on the white-noise weighting, 15 had the
-/// smallest worst ratio to `full` (1.24).
-pub const MAX_LONG_RUN_FACTOR: f64 = 15.0;
+/// wobble"; seeds 100–199 to choose, 200–299 to check): the factors
+/// measured there are 30–95, and using them in full helps a small wobble
+/// (0.5° rms) a little but makes a large one (2° rms, where the
+/// first-order wobble model is least exact) clearly worse than `full`
+/// (1.5–1.6 ×). Of the caps 1, 3, 5, 6, 7, 8, 10, 15, 50 and 1000, 5 and
+/// 6 have the smallest worst ratio of the mean heading error to `full`'s
+/// over the six cases (1.08–1.09 × on both seed sets; 15, the cap chosen
+/// earlier from 4 seeds, 1.20 and 1.35 ×).
+pub const MAX_LONG_RUN_FACTOR: f64 = 6.0;
 
 /// The wobble of one turn.
 #[derive(Debug, Clone, PartialEq)]
@@ -102,7 +104,9 @@ pub struct Wobble {
     /// One entry per turn, in the order x, y, z (turns present only).
     pub turns: Vec<TurnWobble>,
     /// Whether the estimate was weighted by the wobble (false when no turn
-    /// had significant wobble, or the weighted fit did not converge).
+    /// had significant wobble, or the first weighted fit did not converge;
+    /// when a later reweighting does not converge, the last weighted fit
+    /// that did is the estimate).
     pub weighted: bool,
     /// Reweighted runs made (0 when not weighted).
     pub reweights: usize,
@@ -427,7 +431,8 @@ fn weights(problem: &Problem, res: &MleResult, sigma: f64, sw: &[f64; 3]) -> Vec
 
 /// Estimates the wobble at the unweighted estimate `first` and, when a
 /// turn has significant wobble, refits with the turns weighted by it
-/// (module documentation). A weighted fit that fails keeps `first`.
+/// (module documentation). A first weighted fit that fails keeps `first`; a
+/// later one that fails keeps the last weighted fit that converged.
 ///
 /// # Errors
 /// None of its own (the unweighted estimate is already made); kept a
@@ -448,6 +453,11 @@ pub(super) fn refine_wobble(
     for _ in 0..MAX_REWEIGHTS {
         problem.weights = weights(&problem, &current, report.noise_sigma, &sw);
         let Ok(next) = refine_problem(&problem, &current.offset, &current.correction, opts) else {
+            if reweights > 0 {
+                // A later reweighting did not converge: the last weighted
+                // fit that did stands.
+                break;
+            }
             let mut r = first;
             r.wobble = Some(report);
             return Ok(r);
