@@ -77,6 +77,21 @@ fn header_row(bytes: &[u8], at_start: bool) -> Option<Vec<u8>> {
     Some(h)
 }
 
+/// Begins the buffer of a chunk that does not start the input: a blank
+/// line, then `header` (one line ending in `\n`, or empty), ahead of the
+/// chunk's own lines. The csv crate strips a byte-order mark at the start
+/// of what it parses; later in the input a mark is part of its line (a
+/// line starting with one is not a comment, a header row keeps it), as in
+/// the whole read, and the blank line (skipped) keeps the chunk's first
+/// line — or a header row that starts with a mark — off the start.
+/// Returns the lines put ahead, which [`parse_chunk`]'s line offset
+/// subtracts: line `ahead + 1` of the buffer is the chunk's first.
+fn begin_chunk(buf: &mut Vec<u8>, header: &[u8]) -> i64 {
+    buf.push(b'\n');
+    buf.extend_from_slice(header);
+    1 + i64::from(!header.is_empty())
+}
+
 /// Where the rows go: kept exactly, then into block means.
 struct Sink {
     max_blocks: usize,
@@ -206,20 +221,17 @@ pub fn read_reduced_with<R: Read>(
     let mut first_at_start;
     let s0 = loop {
         first.clear();
-        let mut before = lines;
+        let before = lines;
         first_at_start = before == 0;
-        if !first_at_start {
-            // The csv crate strips a byte-order mark at the start of what it
-            // parses; later in the input it is part of the line (a line
-            // starting with one is not a comment), as in the whole read. A
-            // blank line (skipped) keeps it off the start.
-            first.push(b'\n');
-            before -= 1;
-        }
+        let ahead = if first_at_start {
+            0
+        } else {
+            begin_chunk(&mut first, &[])
+        };
         let (n, end) = fill(&mut r, &mut first, chunk_bytes)?;
         lines += n;
         eof = end;
-        match parse_chunk(&first, true, before as i64) {
+        match parse_chunk(&first, true, before as i64 - ahead) {
             Err(InputError::NoHeader) if !eof && header_row(&first, first_at_start).is_none() => {}
             Err(InputError::NoDataRows { header_line: h }) if !eof => {
                 header_line = h;
@@ -246,23 +258,14 @@ pub fn read_reduced_with<R: Read>(
         sink.add(s);
     }
     let mut buf = Vec::with_capacity(chunk_bytes.min(CHUNK_BYTES) + header.len() + 4096);
-    // A header row that starts with a byte-order mark (not at the start of
-    // the input: there the mark is not part of it) keeps it: a blank line
-    // before it keeps the csv crate from stripping it (it strips one only
-    // at the start of what it parses), as in the whole read.
-    let lead = usize::from(header.starts_with(b"\xEF\xBB\xBF"));
     while !eof {
         buf.clear();
-        if lead == 1 {
-            buf.push(b'\n');
-        }
-        buf.extend_from_slice(&header);
+        let ahead = begin_chunk(&mut buf, &header);
         let before = lines;
         let (n, end) = fill(&mut r, &mut buf, chunk_bytes)?;
         lines += n;
         eof = end;
-        // Line 2 + lead of the buffer is line `before + 1` of the input.
-        match parse_chunk(&buf, true, before as i64 - 1 - lead as i64) {
+        match parse_chunk(&buf, true, before as i64 - ahead) {
             Ok(s) => sink.add(s),
             // Only blank or comment lines in this chunk.
             Err(InputError::NoDataRows { .. }) => {}
