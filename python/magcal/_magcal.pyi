@@ -33,6 +33,8 @@ __all__ = [
     "DocumentError",
     "DeviceError",
     "__version__",
+    "SUMMARY_COLUMNS",
+    "SUMMARY_WARNING_SEPARATOR",
     "Calibration",
     "Step",
     "Quality",
@@ -74,6 +76,10 @@ __all__ = [
 ]
 
 __version__: str
+#: The columns of the summary table (``--summary``, ``magcal.fleet.COLUMNS``).
+SUMMARY_COLUMNS: tuple[str, ...]
+#: The separator of the warnings in its ``warnings`` column.
+SUMMARY_WARNING_SEPARATOR: str
 
 # ---------------------------------------------------------------------------
 # Errors

@@ -23,47 +23,19 @@ import importlib
 import json
 import math
 import os
-from typing import Any, Callable, Dict, List, Optional, Sequence, Union
+from typing import Any, Callable, Dict, List, Optional, Sequence, Tuple, Union
 
-from ._magcal import Calibration, calibrate_files
+from ._magcal import SUMMARY_COLUMNS, SUMMARY_WARNING_SEPARATOR, Calibration, calibrate_files
 
 __all__ = ["COLUMNS", "WARNING_SEPARATOR", "to_frame", "summary_rows", "calibrate_paths"]
 
 #: The summary's columns, in order (the same as ``--summary``; a public
 #: contract: columns are added at the end, never renamed or removed).
-COLUMNS = (
-    "source",
-    "status",
-    "error",
-    "sensor",
-    "method",
-    "n_samples",
-    "offset_x",
-    "offset_y",
-    "offset_z",
-    "matrix_11",
-    "matrix_12",
-    "matrix_13",
-    "matrix_21",
-    "matrix_22",
-    "matrix_23",
-    "matrix_31",
-    "matrix_32",
-    "matrix_33",
-    "predicted_heading_error_deg",
-    "inclination_deg",
-    "field_strength",
-    "residual_rms",
-    "coverage",
-    "condensed_block",
-    "n_warnings",
-    "warnings",
-    "input_sha256",
-    "magcal_version",
-)
+#: Defined once, in the Rust crate that writes ``--summary``.
+COLUMNS: Tuple[str, ...] = tuple(SUMMARY_COLUMNS)
 
 #: The separator of the warnings in the ``warnings`` column.
-WARNING_SEPARATOR = " | "
+WARNING_SEPARATOR: str = SUMMARY_WARNING_SEPARATOR
 
 
 def _source_of(obj: object, doc: Optional[Dict[str, Any]]) -> Optional[str]:

@@ -53,6 +53,16 @@ fn _input_copied(x: &Bound<'_, PyAny>) -> PyResult<(bool, Vec<usize>)> {
 fn _magcal(m: &Bound<'_, PyModule>) -> PyResult<()> {
     errors::register(m)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
+    // The summary table's columns and warning separator, defined once in
+    // magcal-io (`magcal.fleet.COLUMNS`, `--summary`).
+    m.add(
+        "SUMMARY_COLUMNS",
+        pyo3::types::PyTuple::new(m.py(), magcal_io::summary::COLUMNS)?,
+    )?;
+    m.add(
+        "SUMMARY_WARNING_SEPARATOR",
+        magcal_io::summary::WARNING_SEPARATOR,
+    )?;
     m.add_class::<calibration::PyCalibration>()?;
     m.add_class::<calibration::PyStep>()?;
     m.add_class::<calibration::PyQuality>()?;
