@@ -270,6 +270,11 @@ pub const WARNING_CODES: &[WarningRule] = &[
         &["the time stamps are irregular"],
     ),
     w(
+        "W031-auto-wobble-full",
+        Severity::Info,
+        &["auto: 'mle' found significant hand wobble"],
+    ),
+    w(
         "W101-flight-samples-outside-imu",
         Severity::Warning,
         &["lie outside the IMU's time span"],

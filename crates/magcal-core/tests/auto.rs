@@ -114,7 +114,19 @@ fn check(data: &Data, opts: &Options) -> Result<(), TestCaseError> {
                     prop_assert_eq!(c.outcome.as_str(), "chosen");
                     break;
                 }
-                // Every candidate before the chosen one refuses by name.
+                // `mle` passed over for its hand wobble: it runs by name,
+                // weighted by the wobble.
+                if c.outcome == "passed_over" {
+                    prop_assert_eq!(c.method, Method::Mle);
+                    let by_name = calibrate(c.method, &input, opts);
+                    prop_assert!(
+                        by_name.is_ok_and(|m| m.wobble.is_some_and(|w| w.weighted)),
+                        "mle passed over without wobble"
+                    );
+                    continue;
+                }
+                // Every other candidate before the chosen one refuses by
+                // name.
                 prop_assert_eq!(c.outcome.as_str(), "refused");
                 let by_name = calibrate(c.method, &input, opts);
                 prop_assert!(by_name.is_err(), "{} refused in auto only", c.method);

@@ -181,6 +181,51 @@ fn wobble_is_estimated_within_30_percent_and_weighting_it_helps() {
     assert!(failures.is_empty(), "{}", failures.join("\n"));
 }
 
+/// `auto` on turns only: `mle` when the turns are clean; with hand wobble
+/// `mle` is passed over for `full` (docs/methods.md, `auto`), which is
+/// then exactly `full` by name, with the warning that says why.
+#[test]
+fn auto_passes_over_a_wobbling_mle_for_full() {
+    for (seed, wobble) in [
+        (100, None),
+        (101, Some((1.0, 0.2))),
+        (102, Some((0.5, 0.05))),
+    ] {
+        let sim = match wobble {
+            Some((rms, corr)) => wobbly(seed, rms, corr),
+            None => simulate(&SimConfig::paper_protocol(seed)).unwrap(),
+        };
+        let input = Input::new(&sim.mag).with_turns(&sim.turns);
+        let auto = calibrate(Method::Auto, &input, &Options::default()).unwrap();
+        let outcomes: Vec<(Method, &str)> = auto
+            .auto
+            .as_ref()
+            .unwrap()
+            .candidates
+            .iter()
+            .map(|c| (c.method, c.outcome.as_str()))
+            .collect();
+        let codes: Vec<&str> = auto
+            .warnings
+            .iter()
+            .map(|w| magcal_core::codes::Warning::classify(w).code)
+            .collect();
+        if wobble.is_none() {
+            assert_eq!(auto.method, Method::Mle, "seed {seed}: {outcomes:?}");
+            assert!(!codes.contains(&"W031-auto-wobble-full"), "{codes:?}");
+            continue;
+        }
+        assert_eq!(auto.method, Method::Full, "seed {seed}: {outcomes:?}");
+        assert_eq!(
+            &outcomes[..2],
+            &[(Method::Mle, "passed_over"), (Method::Full, "chosen")]
+        );
+        assert!(codes.contains(&"W031-auto-wobble-full"), "{codes:?}");
+        let full = calibrate(Method::Full, &input, &Options::default()).unwrap();
+        assert_eq!((auto.offset, auto.matrix), (full.offset, full.matrix));
+    }
+}
+
 /// Clean turns: no significant wobble, the estimate exactly the
 /// unweighted one.
 #[test]

@@ -313,6 +313,9 @@ fn calibrate_auto(method: Method, input: &Input<'_>, opts: &Options) -> Result<C
     let mut candidates = Vec::new();
     let mut refusals = Vec::new();
     let mut chosen: Option<Calibration> = None;
+    // `mle` set aside for the `full` after it ([`wobble_passes_over`]),
+    // with its index in `candidates`: it stands if `full` refuses.
+    let mut passed_over: Option<(usize, Calibration)> = None;
     // The ellipsoid ranking once: the candidates' order and the report's.
     let (ranked, ranking_cv) = ellipsoid_ranking(input, opts.robust, opts.selection.hold_threshold);
     for m in candidates_from(input, &ranked) {
@@ -326,12 +329,37 @@ fn calibrate_auto(method: Method, input: &Input<'_>, opts: &Options) -> Result<C
         }
         match calibrate_method(m, input, opts) {
             Ok(cal) => {
+                if let Some(why) = wobble_passes_over(&cal) {
+                    candidates.push(AutoCandidate {
+                        method: m,
+                        outcome: "passed_over".into(),
+                        reason: Some(why),
+                    });
+                    passed_over = Some((candidates.len() - 1, cal));
+                    continue;
+                }
                 candidates.push(AutoCandidate {
                     method: m,
                     outcome: "chosen".into(),
                     reason: None,
                 });
-                chosen = Some(cal);
+                if let Some((_, mle)) = passed_over.take() {
+                    let w = mle.wobble.as_ref();
+                    let worst = w
+                        .map(|w| w.turns.iter().map(|t| t.sigma_w_deg).fold(0.0, f64::max))
+                        .unwrap_or(0.0);
+                    let mut cal = cal;
+                    cal.warnings.insert(
+                        0,
+                        format!(
+                            "auto: 'mle' found significant hand wobble (sigma_w up to {worst:.2} deg): '{}' was chosen instead, which fits the shape from the field magnitude alone and is not pulled by the wobble (docs/accuracy.md, Hand wobble)",
+                            cal.method
+                        ),
+                    );
+                    chosen = Some(cal);
+                } else {
+                    chosen = Some(cal);
+                }
             }
             // Ctrl-C ends `auto`, not just the candidate that was running;
             // so do unsettled signs (every method would be as wrong).
@@ -344,6 +372,13 @@ fn calibrate_auto(method: Method, input: &Input<'_>, opts: &Options) -> Result<C
                     reason: Some(e.to_string()),
                 });
                 refusals.push((m, e));
+                // The method passed over stands when the one after it
+                // refuses.
+                if let Some((i, cal)) = passed_over.take() {
+                    candidates[i].outcome = "chosen".into();
+                    candidates[i].reason = None;
+                    chosen = Some(cal);
+                }
             }
         }
     }
@@ -392,8 +427,35 @@ fn calibrate_auto(method: Method, input: &Input<'_>, opts: &Options) -> Result<C
     Ok(cal)
 }
 
+/// Why `auto` sets a successful `mle` aside for the `full` after it: its
+/// turns wobble significantly (`wobble.weighted`). Over 200 simulated
+/// seeds of every hand-wobble case of docs/accuracy.md ("Hand wobble"),
+/// `full` — which fits the shape from the field magnitude alone and the
+/// alignment from the turn planes, so the wobble does not pull the shape —
+/// is as accurate as `mle` with a fast sway (`mle` 1.01–1.03 × its mean
+/// heading error, within 2 standard errors) and 5–8 % more accurate with a
+/// slow one (3–4 standard errors); on clean turns `mle` is not weighted, reaches
+/// the Cramér–Rao bound and stays.
+fn wobble_passes_over(cal: &Calibration) -> Option<String> {
+    let w = cal.wobble.as_ref().filter(|w| w.weighted)?;
+    (cal.method == Method::Mle).then(|| {
+        let turns: Vec<String> = w
+            .turns
+            .iter()
+            .filter(|t| t.significant)
+            .map(|t| format!("{} {:.2} deg", t.axis, t.sigma_w_deg))
+            .collect();
+        format!(
+            "significant hand wobble (sigma_w: {}): 'full' is at least as accurate then and is tried next",
+            turns.join(", ")
+        )
+    })
+}
+
 /// The candidates of `auto`, in order of preference: `accel` and `mle`
-/// when [`choose`] says the data support them, then the ellipsoid models
+/// when [`choose`] says the data support them, each turn-only `mle`
+/// followed by `full` (its fallback when it refuses, and its replacement
+/// when its turns wobble, [`wobble_passes_over`]), then the ellipsoid models
 /// ranked by [`rank_ellipsoid_models`]. `auto` runs them in this order,
 /// each exactly as it runs when asked by name, and reports the first that
 /// does not refuse the data.
@@ -419,7 +481,8 @@ pub fn auto_candidates(input: &Input<'_>, opts: &Options) -> Vec<Method> {
 /// [`auto_candidates`] with the ellipsoid models already ranked.
 fn candidates_from(input: &Input<'_>, ranked: &[Method]) -> Vec<Method> {
     let mut c = match choose(input) {
-        Some(Method::Accel) => vec![Method::Accel, Method::Mle],
+        Some(Method::Accel) => vec![Method::Accel, Method::Mle, Method::Full],
+        Some(Method::Mle) => vec![Method::Mle, Method::Full],
         Some(m) => vec![m],
         None => Vec::new(),
     };
