@@ -486,6 +486,27 @@ struct NormalAccumulator {
     g: [f64; N_GLOBALS],
 }
 
+/// `Gᵀ v` for `G = ∂r/∂globals` (see [`SampleTerms`]): the row of the
+/// normal matrix's rank-one terms for the direction `v`.
+#[inline(always)]
+pub(super) fn gt(v: &Vector3<f64>, b: &Vector3<f64>, m: &Vector3<f64>) -> [f64; N_GLOBALS] {
+    [
+        -v.x * b.x,
+        -v.x * b.y,
+        -v.x * b.z,
+        -v.y * b.x,
+        -v.y * b.y,
+        -v.y * b.z,
+        -v.z * b.x,
+        -v.z * b.y,
+        -v.z * b.z,
+        -v.x,
+        -v.y,
+        -v.z,
+        -m.dot(v),
+    ]
+}
+
 impl NormalAccumulator {
     fn new() -> Self {
         NormalAccumulator {
@@ -500,31 +521,37 @@ impl NormalAccumulator {
         }
     }
 
-    /// Adds one sample, and its residual `r` when the gradient is wanted.
+    /// The part of `Σ GᵀG` that does not depend on the whitening: the sums
+    /// of `b bᵀ`, `b`, `m bᵀ`, `m`, `|m|²` and the count.
     #[inline(always)]
-    fn add(&mut self, t: &SampleTerms, r: Option<&Vector3<f64>>) {
-        let (b, m, jh) = (&t.b, &t.m, &t.jh);
+    pub(super) fn add_plain_sums(&mut self, b: &Vector3<f64>, m: &Vector3<f64>) {
         self.bb += b * b.transpose();
         self.b += b;
         self.mb += m * b.transpose();
         self.m += m;
         self.mm += m.norm_squared();
         self.count += 1.0;
-        let q: [f64; N_GLOBALS] = [
-            -jh.x * b.x,
-            -jh.x * b.y,
-            -jh.x * b.z,
-            -jh.y * b.x,
-            -jh.y * b.y,
-            -jh.y * b.z,
-            -jh.z * b.x,
-            -jh.z * b.y,
-            -jh.z * b.z,
-            -jh.x,
-            -jh.y,
-            -jh.z,
-            -m.dot(jh),
-        ];
+    }
+
+    /// Subtracts `Gᵀ v` from the gradient sum, `v` the (projected)
+    /// residual of the sample.
+    #[inline(always)]
+    pub(super) fn sub_gradient(&mut self, v: &Vector3<f64>, b: &Vector3<f64>, m: &Vector3<f64>) {
+        for row in 0..3 {
+            for s in 0..3 {
+                self.g[3 * row + s] -= v[row] * b[s];
+            }
+            self.g[9 + row] -= v[row];
+        }
+        self.g[12] -= m.dot(v);
+    }
+
+    /// Adds one sample, and its residual `r` when the gradient is wanted.
+    #[inline(always)]
+    fn add(&mut self, t: &SampleTerms, r: Option<&Vector3<f64>>) {
+        let (b, m, jh) = (&t.b, &t.m, &t.jh);
+        self.add_plain_sums(b, m);
+        let q = gt(jh, b, m);
         for (i, (row, &qi)) in self.qq.iter_mut().zip(&q).enumerate() {
             for (acc, &qj) in row[i..].iter_mut().zip(&q[i..]) {
                 *acc += qi * qj;
@@ -532,13 +559,7 @@ impl NormalAccumulator {
         }
         if let Some(r) = r {
             let pr = r - jh * jh.dot(r);
-            for row in 0..3 {
-                for s in 0..3 {
-                    self.g[3 * row + s] -= pr[row] * b[s];
-                }
-                self.g[9 + row] -= pr[row];
-            }
-            self.g[12] -= m.dot(&pr);
+            self.sub_gradient(&pr, b, m);
         }
     }
 

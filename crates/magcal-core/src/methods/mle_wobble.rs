@@ -48,7 +48,7 @@
 use nalgebra::Vector3;
 
 use super::{
-    Heading, Mat13, MleOptions, MleResult, NormalAccumulator, Problem, SampleTerms, Vec13,
+    Heading, Mat13, MleOptions, MleResult, NormalAccumulator, Problem, SampleTerms, Vec13, gt,
     refine_problem, unpack,
 };
 use crate::error::Result;
@@ -126,26 +126,6 @@ impl Weight {
     }
 }
 
-/// `Gᵀ v` for `G = ∂r/∂globals` (see [`SampleTerms`]).
-#[inline(always)]
-fn gt(v: &Vector3<f64>, b: &Vector3<f64>, m: &Vector3<f64>) -> [f64; 13] {
-    [
-        -v.x * b.x,
-        -v.x * b.y,
-        -v.x * b.z,
-        -v.y * b.x,
-        -v.y * b.y,
-        -v.y * b.z,
-        -v.z * b.x,
-        -v.z * b.y,
-        -v.z * b.z,
-        -v.x,
-        -v.y,
-        -v.z,
-        -m.dot(v),
-    ]
-}
-
 impl NormalAccumulator {
     /// [`NormalAccumulator::add`] for a whitened residual `P r`:
     /// `J = (I − ĵ' ĵ'ᵀ) P G` with `ĵ'` the unit vector along `P j`, so
@@ -153,12 +133,7 @@ impl NormalAccumulator {
     /// `Jᵀ P r = Gᵀ P (P r − ĵ' (ĵ' · P r))`.
     fn add_weighted(&mut self, t: &SampleTerms, w: &Weight, r: &Vector3<f64>) {
         let (b, m) = (&t.b, &t.m);
-        self.bb += b * b.transpose();
-        self.b += b;
-        self.mb += m * b.transpose();
-        self.m += m;
-        self.mm += m.norm_squared();
-        self.count += 1.0;
+        self.add_plain_sums(b, m);
         let pj = w.apply(&t.jh);
         let n = pj.norm();
         let jp = if n > 0.0 && n.is_finite() {
@@ -176,13 +151,7 @@ impl NormalAccumulator {
         }
         let pr = w.apply(r);
         let pr = w.apply(&(pr - jp * jp.dot(&pr)));
-        for row in 0..3 {
-            for s in 0..3 {
-                self.g[3 * row + s] -= pr[row] * b[s];
-            }
-            self.g[9 + row] -= pr[row];
-        }
-        self.g[12] -= m.dot(&pr);
+        self.sub_gradient(&pr, b, m);
     }
 }
 
