@@ -26,8 +26,8 @@
 use nalgebra::Matrix3;
 
 use super::{
-    ArduPilotFirmware, Dropped, Export, ExportError, ExportOptions, Format, dropped, dropped_lines,
-    f32_text, left_polar, refuse_mirrored,
+    ArduPilotFirmware, Dropped, Export, ExportError, ExportOptions, Format, dropped, f32_text,
+    left_polar, push_note_lines, refuse_mirrored,
 };
 use crate::Calibration;
 
@@ -215,16 +215,7 @@ pub fn export(cal: &Calibration, opts: &ExportOptions) -> Result<Export, ExportE
         "# magcal: x_c = T * (x - x0) = P * R * (x - x0), input in {}: OFS = -R * x0 (offsets are added), SCALE * M = P.\n",
         opts.units.as_str()
     ));
-    for line in p
-        .notes
-        .iter()
-        .chain(dropped_lines(&p.dropped, opts.inclination(cal)).iter())
-    {
-        t.push_str(&format!("# NOTE: {line}\n"));
-    }
-    if p.dropped.is_empty() {
-        t.push_str("# Nothing of the correction is dropped (up to float32 rounding).\n");
-    }
+    push_note_lines(&mut t, &p.notes, &p.dropped, opts.inclination(cal));
     for (name, v) in &p.values {
         t.push_str(&format!("{name},{}\n", f32_text(*v)));
     }

@@ -608,6 +608,26 @@ pub(crate) fn f64_text(v: f64) -> String {
     format!("{v:?}")
 }
 
+/// Appends a parameter file's `# NOTE:` lines — its notes, then what was
+/// dropped ([`dropped_lines`]) — or, when nothing was dropped, the line
+/// that says so.
+pub(crate) fn push_note_lines(
+    t: &mut String,
+    notes: &[String],
+    dropped: &[Dropped],
+    inclination: (f64, &str),
+) {
+    for line in notes
+        .iter()
+        .chain(dropped_lines(dropped, inclination).iter())
+    {
+        t.push_str(&format!("# NOTE: {line}\n"));
+    }
+    if dropped.is_empty() {
+        t.push_str("# Nothing of the correction is dropped (up to float32 rounding).\n");
+    }
+}
+
 /// The comment lines describing what was dropped (without comment marks).
 pub(crate) fn dropped_lines(dropped: &[Dropped], (_, source): (f64, &str)) -> Vec<String> {
     let mut out = Vec::new();

@@ -19,8 +19,8 @@
 use nalgebra::Matrix3;
 
 use super::{
-    Dropped, Export, ExportError, ExportOptions, Format, dropped, dropped_lines, f32_text,
-    left_polar, refuse_mirrored,
+    Dropped, Export, ExportError, ExportOptions, Format, dropped, f32_text, left_polar,
+    push_note_lines, refuse_mirrored,
 };
 use crate::Calibration;
 
@@ -211,16 +211,7 @@ pub fn export(cal: &Calibration, opts: &ExportOptions) -> Result<Export, ExportE
         "# magcal: x_c = T * (x - x0) = R * S * (x - x0), input in {}: OFF = x0 (offsets are subtracted).\n",
         opts.units.as_str()
     ));
-    for line in p
-        .notes
-        .iter()
-        .chain(dropped_lines(&p.dropped, opts.inclination(cal)).iter())
-    {
-        t.push_str(&format!("# NOTE: {line}\n"));
-    }
-    if p.dropped.is_empty() {
-        t.push_str("# Nothing of the correction is dropped (up to float32 rounding).\n");
-    }
+    push_note_lines(&mut t, &p.notes, &p.dropped, opts.inclination(cal));
     t.push_str("#\n# Vehicle-Id Component-Id Name Value Type\n");
     for (name, v, ty) in &p.values {
         let value = if *ty == 6 {
