@@ -69,9 +69,15 @@ fn heading(sim: &Simulation, method: Method) -> (f64, Option<magcal_core::method
 /// σ_w = 0): with a slow sway the unweighted fit can absorb a turn's
 /// wobble into `C` (its held residual then looks like noise) — over 200
 /// seeds 0, 2, 0, 2, 0 and 4 turns of 600 per case (the largest such
-/// turn 1.3°, 2° slow), the known limit of the detection (docs/accuracy.md).
+/// turn 1.3°, 2° slow) before the weighted fit freed the turns'
+/// inclinations, none since (docs/accuracy.md).
 const UNDETECTED_SHARE: f64 = 0.01;
 
+/// `mle`'s mean heading error over `full`'s at most, per case: measured
+/// 0.99–1.03 on the default 24 seeds and 1.01–1.03 on 200
+/// (docs/accuracy.md); white-noise weighting (the deliberate mutant
+/// `long-run-factor-dropped`) exceeds it.
+const MAX_RATIO_TO_FULL: f64 = 1.06;
 /// Seeds per case: 24, or `MAGCAL_WOBBLE_SEEDS` (docs/accuracy.md's table
 /// is made with 200). With 4 seeds, as this test first had, the ratio to
 /// `full` of one case moved by ±0.2 from one seed set to the next.
@@ -83,17 +89,26 @@ fn seeds() -> u64 {
         .unwrap_or(24)
 }
 
+/// The first seed: 100, or `MAGCAL_WOBBLE_FIRST_SEED` (a constant of the
+/// weighting chosen on one seed set is checked on another).
+fn first_seed() -> u64 {
+    std::env::var("MAGCAL_WOBBLE_FIRST_SEED")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(100)
+}
+
 /// Every case of docs/accuracy.md: σ_w within ±30 % of the simulated one
-/// for every turn whose wobble is detected (measured 0.72–1.09 over 200
-/// seeds), at most [`UNDETECTED_SHARE`] of the turns undetected; the
+/// for every turn whose wobble is detected (the ratio farthest from 1
+/// per case 0.79–0.97 over 200 seeds), at most [`UNDETECTED_SHARE`] of the turns undetected; the
 /// weighting lowers the mean heading error of `mle` to below 0.8 of the
-/// unweighted one (measured 0.67–0.70 on the default 24 seeds, 0.72–0.77
-/// on 200); against `full` it is at most 1.1 times `full` (measured
-/// 0.99–1.07 on 24 seeds, 1.01–1.09 on 200; docs/accuracy.md).
+/// unweighted one (measured 0.66–0.68 on the default 24 seeds, 0.72–0.74
+/// on 200); against `full` it is at most [`MAX_RATIO_TO_FULL`] times
+/// `full` (docs/accuracy.md).
 #[test]
 fn wobble_is_estimated_within_30_percent_and_weighting_it_helps() {
-    let seeds = seeds();
-    println!("{seeds} seeds per case (100, 101, ...)");
+    let (seeds, first) = (seeds(), first_seed());
+    println!("{seeds} seeds per case ({first}, {}, ...)", first + 1);
     println!(
         "| rms (deg) | correlation (turns) | true sigma_w (deg) | estimated (deg) | worst ratio | mle (deg) | mle unweighted (deg) | full (deg) | mle / full | mle - full (deg) | undetected turns (largest, deg) |"
     );
@@ -106,7 +121,7 @@ fn wobble_is_estimated_within_30_percent_and_weighting_it_helps() {
             let mut diff = Vec::new();
             let (mut undetected, mut missed) = (0usize, 0.0f64);
             for seed in 0..seeds {
-                let sim = wobbly(100 + seed, rms, corr);
+                let sim = wobbly(first + seed, rms, corr);
                 let truth = true_sigma_w(&sim);
                 let input = Input::new(&sim.mag).with_turns(&sim.turns);
                 let (m, w) = heading(&sim, Method::Mle);
@@ -171,7 +186,7 @@ fn wobble_is_estimated_within_30_percent_and_weighting_it_helps() {
                     "rms {rms} corr {corr}: mle {e_mle:.4} deg, unweighted {e_plain:.4} deg"
                 ));
             }
-            if !(e_mle < 1.1 * e_full) {
+            if !(e_mle < MAX_RATIO_TO_FULL * e_full) {
                 failures.push(format!(
                     "rms {rms} corr {corr}: mle {e_mle:.4} deg, full {e_full:.4} deg"
                 ));

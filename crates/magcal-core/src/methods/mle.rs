@@ -104,7 +104,7 @@ use nalgebra::{Matrix3, SMatrix, SVector, Vector3};
 
 use crate::error::{Error, Result};
 use crate::geometry::{Axis, rot_z, wrap_angle};
-use std::cell::RefCell;
+use std::cell::{Cell, RefCell};
 
 use crate::linalg::{cholesky_upper, solve_upper_normal};
 use crate::optimize::Termination;
@@ -213,7 +213,8 @@ pub struct MleResult {
     /// the angle of the horizontal field in the turn's plane from `u_k`
     /// towards `v_k` (not the compass heading).
     pub headings: Vec<f64>,
-    /// Noise estimate `sqrt(RSS / (3N − 13 − N))`, raw units.
+    /// Noise estimate `sqrt(RSS / (3N − 13 − N))`, raw units (two degrees of
+    /// freedom fewer when the turns' inclinations are free).
     pub sigma: f64,
     /// `σ̂² (Σ J_iᵀ J_i)⁻¹` of the 13 globals ([`PARAMETER_NAMES`] order),
     /// with the projected Jacobians at the optimum.
@@ -240,6 +241,12 @@ pub struct MleResult {
     /// The per-turn wobble estimate ([`MleOptions::wobble`]); `None` when
     /// not estimated.
     pub wobble: Option<Wobble>,
+    /// Each turn's inclination less [`MleResult::inclination`], radians,
+    /// turns x, y, z: free only in the fit weighted by the wobble (a hand's
+    /// slow sway tilts each turn on average, which the turn cannot tell
+    /// from a different inclination; methods.md), with their weighted mean
+    /// zero; all zero otherwise.
+    pub turn_inclination_shift: [f64; 3],
 }
 
 impl MleResult {
@@ -420,12 +427,24 @@ struct Heading {
     psi: f64,
     sin: f64,
     cos: f64,
+    /// The sample's own tilt along the meridian in the fit weighted by the
+    /// wobble (radians; 0 otherwise).
+    delta: f64,
 }
 
 impl Heading {
     fn new(psi: f64) -> Self {
+        Heading::tilted(psi, 0.0)
+    }
+
+    fn tilted(psi: f64, delta: f64) -> Self {
         let (sin, cos) = psi.sin_cos();
-        Heading { psi, sin, cos }
+        Heading {
+            psi,
+            sin,
+            cos,
+            delta,
+        }
     }
 }
 
@@ -593,6 +612,11 @@ struct Problem {
     x_scale: f64,
     /// Per-sample wobble weights (empty: unweighted), see [`Wobble`].
     weights: Vec<wobble::Weight>,
+    /// The turns' inclination shifts found by the last weighted cost
+    /// evaluation, for the normal equations at the same point (the
+    /// minimiser evaluates the cost at a point before its normal
+    /// equations, [`Projected`]).
+    shift: Cell<[f64; 3]>,
 }
 
 impl Problem {
@@ -638,13 +662,20 @@ impl Problem {
             samples: out,
             x_scale,
             weights: Vec::new(),
+            shift: Cell::new([0.0; 3]),
         })
     }
 
     /// The projected cost `min_ψ Σ |r_i|²` at `p`, with the optimal headings
     /// written to `psi`; +∞ if not finite or `C` is singular.
+    /// Whether the fit is weighted by the wobble (each sample with its own
+    /// tilt, each turn with its own inclination; `mle_wobble`).
+    fn weighted(&self) -> bool {
+        !self.weights.is_empty()
+    }
+
     fn cost(&self, p: &Vec13, psi: &mut [Heading]) -> f64 {
-        if !self.weights.is_empty() {
+        if self.weighted() {
             return self.cost_weighted(p, psi);
         }
         let (c, x0, inclination) = unpack(p);
@@ -671,7 +702,7 @@ impl Problem {
 
     /// `Σ J_iᵀ J_i` and `Σ J_iᵀ r_i` at `p` and headings `psi`.
     fn normal_equations(&self, p: &Vec13, psi: &[Heading]) -> (Mat13, Vec13) {
-        if !self.weights.is_empty() {
+        if self.weighted() {
             return self.normal_equations_weighted(p, psi);
         }
         let (c, x0, inclination) = unpack(p);
@@ -933,6 +964,7 @@ pub fn refine_with_verticals(
         samples: out,
         x_scale,
         weights: Vec::new(),
+        shift: Cell::new([0.0; 3]),
     };
     refine_problem(&problem, offset0, correction0, opts)
 }
@@ -987,6 +1019,16 @@ fn refine_problem(
     // not change the model).
     let recompute = inclination != p[12];
     p[12] = inclination;
+    let mut turn_inclination_shift = if problem.weighted() {
+        problem.shift.get()
+    } else {
+        [0.0; 3]
+    };
+    if flip {
+        // I_k = I + ΔI_k becomes π − I − ΔI_k.
+        turn_inclination_shift = turn_inclination_shift.map(|d| -d);
+        problem.shift.set(turn_inclination_shift);
+    }
     let headings: Vec<f64> = psi
         .iter()
         .map(|h| {
@@ -1005,7 +1047,10 @@ fn refine_problem(
     let correction = c
         .try_inverse()
         .ok_or_else(|| Error::DataCondition("the refined C is singular".to_string()))?;
-    let dof = (2 * n - N_GLOBALS) as f64;
+    // Two more nuisance parameters when the turns' inclinations are free
+    // about their (weighted) mean.
+    let extra = if problem.weighted() { 2 } else { 0 };
+    let dof = (2 * n).saturating_sub(N_GLOBALS + extra).max(1) as f64;
     let sigma = (cost / dof).sqrt();
     let covariance = spd_inverse(&a)? * (sigma * sigma);
     let weights = heading_weights(&c, &offset, inclination);
@@ -1025,6 +1070,7 @@ fn refine_problem(
         samples_used: n,
         predicted_heading_error_deg: predicted_heading_error_deg(&weights, &covariance),
         wobble: None,
+        turn_inclination_shift,
     })
 }
 

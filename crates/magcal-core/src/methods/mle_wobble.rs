@@ -29,27 +29,45 @@
 //!
 //! A hand's sway is not white: it is correlated from sample to sample over
 //! a good part of a turn, and such samples do not average out as white
-//! noise of the same variance would. The weighting therefore uses the
-//! wobble's long-run variance, `g_k σ_w,k²` with `g_k = (1 + ρ_k)/(1 − ρ_k)`
-//! for the lag-1 autocorrelation `ρ_k` of the turn's wobble (that of a
-//! first-order autoregressive process; at most `n_k / 3` and at most
-//! [`MAX_LONG_RUN_FACTOR`]), measured from the same held-component
-//! residuals.
+//! noise of the same variance would. The weighting therefore inflates the
+//! wobble's variance to `g_k σ_w,k²`, `g_k` the spectral density of a
+//! first-order autoregressive process with the lag-1 autocorrelation
+//! `ρ_k` of the turn's wobble at [`WOBBLE_HARMONIC`] cycles per turn over
+//! its variance (at least 1, at most `n_k / 3`; [`TurnWobble::long_run_factor`]),
+//! `ρ_k` measured from the same held-component residuals.
 //!
-//! Otherwise the fit is repeated with every residual whitened,
-//! `r̃_i = P_i r_i`, `P_i = I − (1 − f_i) m̂_i m̂_iᵀ`,
-//! `f_i = σ / √(σ² + g_k σ_w,k² |m_i|²)` (iteratively reweighted: `m̂_i`, `f_i`
-//! are held for one Levenberg–Marquardt run and re-estimated after it,
-//! until `σ_w` changes by less than 1 %, at most [`MAX_REWEIGHTS`] runs).
-//! The headings are projected out under the same weights (the nearest point
-//! of the ellipse in the whitened metric), so the normal matrix is again
-//! the Schur complement and `σ̂² (Σ J̃ᵀ J̃)⁻¹` the covariance.
+//! Otherwise the fit is repeated with the wobble in the model
+//! (iteratively reweighted: the weights are held for one
+//! Levenberg–Marquardt run and re-estimated after it, until `σ_w` changes
+//! by less than 1 %, at most [`MAX_REWEIGHTS`] runs):
+//!
+//! - **every sample has its own tilt** `δ_i` along the meridian, a
+//!   nuisance like its heading, with the penalty `λ_k δ_i²`,
+//!   `λ_k = σ² / (g_k σ_w,k²)`: the augmented cost
+//!   `Σ |x_i − x0 − C b(ψ_i, I_k + δ_i)|² + λ_k δ_i²`, minimised over
+//!   `(ψ_i, δ_i)` per sample. To first order this is the whitening of the
+//!   held direction by `σ / √(σ² + g_k σ_w,k² |m_i|²)`; unlike the
+//!   whitening it keeps the sample on the sphere (a tilt moves the field
+//!   along the curved meridian: the residual of a 2° tilt against the
+//!   turn's circle has a part `δ²/2` along the sphere normal, which the
+//!   whitening counted as noise);
+//! - **every turn has its own inclination** `I_k = I + ΔI_k`, the shifts
+//!   `ΔI_k` with a zero mean weighted by their information: a slow sway
+//!   tilts each turn on average, which the turn cannot tell from a
+//!   different inclination (`full`'s plane fits do not tie the turns'
+//!   heights either). With the shared inclination the turns' average
+//!   tilts pulled the axis scales.
+//!
+//! The nuisances are projected out of the normal equations (variable
+//! projection with the nuisance directions orthonormalised per sample,
+//! the turns' shifts by a Schur complement per turn), so the normal matrix
+//! is again the Schur complement and `σ̂² (Σ J̃ᵀ J̃)⁻¹` the covariance.
 
-use nalgebra::Vector3;
+use nalgebra::{Matrix3, Vector3, Vector4};
 
 use super::{
-    Heading, Mat13, MleOptions, MleResult, NormalAccumulator, Problem, SampleTerms, Vec13, gt,
-    refine_problem, unpack,
+    Heading, Mat13, MleOptions, MleResult, NormalAccumulator, Problem, Sample, SampleTerms, Vec13,
+    gt, refine_problem, unpack,
 };
 use crate::error::Result;
 use crate::geometry::Axis;
@@ -57,18 +75,19 @@ use crate::geometry::Axis;
 /// Reweighted Levenberg–Marquardt runs at most.
 pub const MAX_REWEIGHTS: usize = 6;
 
-/// The largest factor by which a turn's correlated wobble inflates its
-/// variance in the weighting ([`TurnWobble::long_run_factor`]). Measured
-/// on the simulator's Ornstein–Uhlenbeck tilt (docs/accuracy.md, "Hand
-/// wobble"; seeds 100–199 to choose, 200–299 to check): the factors
-/// measured there are 30–95, and using them in full helps a small wobble
-/// (0.5° rms) a little but makes a large one (2° rms, where the
-/// first-order wobble model is least exact) clearly worse than `full`
-/// (1.5–1.6 ×). Of the caps 1, 3, 5, 6, 7, 8, 10, 15, 50 and 1000, 5 and
-/// 6 have the smallest worst ratio of the mean heading error to `full`'s
-/// over the six cases (1.08–1.09 × on both seed sets; 15, the cap chosen
-/// earlier from 4 seeds, 1.20 and 1.35 ×).
-pub const MAX_LONG_RUN_FACTOR: f64 = 6.0;
+/// The frequency, in cycles per turn, at which the weighting takes the
+/// spectral density of a turn's correlated wobble ([`TurnWobble::long_run_factor`]):
+/// `g = (1 − ρ²) / (1 − 2ρ cos ω + ρ²)` at `ω = 2π · 5 / n` radians per
+/// sample. Chosen on the simulator's Ornstein–Uhlenbeck tilt
+/// (docs/accuracy.md, "Hand wobble"): of the frequencies 1, 1.5, 2, 3, 5,
+/// 8 and 12 and the caps 3, 6, 15, 25, 40, 60 and 1000 on the long-run
+/// factor `(1 + ρ)/(1 − ρ)` (frequency 0), 5 has the smallest worst ratio
+/// of the mean heading error to `full`'s over the six cases on both seed
+/// sets together (1.032 on seeds 100–199, 1.029 on 200–299; a cap of 40:
+/// 1.027 and 1.046; the cap of 6 used before the turns' inclinations were
+/// freed: 1.078 on 100–199). The long-run factor itself (no cap) made a
+/// 2° sway 1.05 × `full`.
+pub const WOBBLE_HARMONIC: f64 = 5.0;
 
 /// The wobble of one turn.
 #[derive(Debug, Clone, PartialEq)]
@@ -88,10 +107,16 @@ pub struct TurnWobble {
     /// Lag-1 autocorrelation of the wobble from sample to sample (0 when
     /// not significant).
     pub correlation: f64,
-    /// Its long-run variance over its variance, `(1 + ρ)/(1 − ρ)` capped
-    /// at `samples / 3`: the factor by which the weighting inflates `σ_w²`
-    /// (1 when not significant).
+    /// The factor by which the weighting inflates `σ_w²` for the
+    /// correlation: the wobble's spectral density at [`WOBBLE_HARMONIC`]
+    /// cycles per turn over its variance, between 1 and `samples / 3` (1
+    /// when not significant).
     pub long_run_factor: f64,
+    /// The turn's inclination less the common one, degrees, in the fit
+    /// weighted by the wobble ([`super::MleResult::turn_inclination_shift`]):
+    /// the turn's average tilt about the horizontal axis perpendicular to
+    /// the field, which a slow sway makes (0 when not weighted).
+    pub inclination_shift_deg: f64,
 }
 
 /// The wobble estimate of a three-turn fit.
@@ -112,91 +137,300 @@ pub struct Wobble {
     pub reweights: usize,
 }
 
-/// The whitening of one sample: `P = I − (1 − f) d dᵀ`.
+/// The wobble prior of one sample: in the weighted fit the sample has its
+/// own tilt `δ` along the meridian, a nuisance like its heading, with the
+/// penalty `λ δ²`, `λ = σ² / (g_k σ_w,k²)` (the tilt's variance in units
+/// of the noise); stored as `√λ`, infinite for a turn without significant
+/// wobble (no tilt: `δ = 0`).
 #[derive(Debug, Clone, Copy)]
 pub(super) struct Weight {
-    d: Vector3<f64>,
-    f: f64,
+    root_lambda: f64,
 }
 
 impl Weight {
-    #[inline(always)]
-    fn apply(&self, v: &Vector3<f64>) -> Vector3<f64> {
-        v - self.d * ((1.0 - self.f) * self.d.dot(v))
+    fn tilts(&self) -> bool {
+        self.root_lambda.is_finite()
+    }
+}
+
+/// One sample's part of the weighted fit at its nuisances `(ψ, δ)`: the
+/// terms at the inclination `I_k + δ`, the augmented residual
+/// `R = (x − x0 − C b, √λ δ)`, and an orthonormal basis `q` of the
+/// nuisance directions `∂R/∂ψ ∝ (j, 0)` and `∂R/∂δ ∝ (m, −√λ)` (the second
+/// zero without a tilt).
+struct Tilted {
+    t: SampleTerms,
+    r: Vector4<f64>,
+    q: [Vector4<f64>; 2],
+}
+
+fn lift(v: &Vector3<f64>, last: f64) -> Vector4<f64> {
+    Vector4::new(v.x, v.y, v.z, last)
+}
+
+fn xyz(v: &Vector4<f64>) -> Vector3<f64> {
+    Vector3::new(v.x, v.y, v.z)
+}
+
+impl Tilted {
+    fn new(
+        c: &Matrix3<f64>,
+        x0: &Vector3<f64>,
+        inclination: f64,
+        s: &Sample,
+        h: &Heading,
+        w: &Weight,
+    ) -> Self {
+        let (si, ci) = (inclination + h.delta).sin_cos();
+        let t = SampleTerms::new(c, si, ci, s, h);
+        let q0 = lift(&t.jh, 0.0);
+        let q1 = if w.tilts() {
+            let n = lift(&t.m, -w.root_lambda);
+            let n = n - q0 * q0.dot(&n);
+            let nn = n.norm();
+            if nn > 0.0 && nn.is_finite() {
+                n / nn
+            } else {
+                Vector4::zeros()
+            }
+        } else {
+            Vector4::zeros()
+        };
+        let tilt = if w.tilts() {
+            w.root_lambda * h.delta
+        } else {
+            0.0
+        };
+        let r = lift(&(s.x - t.cb - x0), tilt);
+        Tilted { t, r, q: [q0, q1] }
+    }
+
+    /// `v` with the nuisance directions projected out.
+    fn project(&self, v: &Vector4<f64>) -> Vector4<f64> {
+        let [a, b] = &self.q;
+        let v = v - a * a.dot(v);
+        v - b * b.dot(&v)
+    }
+
+    /// The projected direction of a change of the turn's inclination
+    /// (`∂R/∂ΔI_k ∝ (m, 0)`).
+    fn turn_direction(&self) -> Vector4<f64> {
+        self.project(&lift(&self.t.m, 0.0))
     }
 }
 
 impl NormalAccumulator {
-    /// [`NormalAccumulator::add`] for a whitened residual `P r`:
-    /// `J = (I − ĵ' ĵ'ᵀ) P G` with `ĵ'` the unit vector along `P j`, so
-    /// `JᵀJ = GᵀG − (1 − f²) (Gᵀd)(Gᵀd)ᵀ − (GᵀPĵ')(GᵀPĵ')ᵀ` and
-    /// `Jᵀ P r = Gᵀ P (P r − ĵ' (ĵ' · P r))`.
-    fn add_weighted(&mut self, t: &SampleTerms, w: &Weight, r: &Vector3<f64>) {
-        let (b, m) = (&t.b, &t.m);
+    /// [`NormalAccumulator::add`] for a sample with its own tilt: the
+    /// globals' Jacobian of `R` is `(G, 0)`, so with the nuisances
+    /// projected out `JᵀJ = GᵀG − Σ_q (Gᵀq₃)(Gᵀq₃)ᵀ` over the basis `q`
+    /// (`q₃` its first three components) and `Jᵀ R̃ = Gᵀ (R̃)₃`.
+    fn add_tilted(&mut self, p: &Tilted) {
+        let (b, m) = (&p.t.b, &p.t.m);
         self.add_plain_sums(b, m);
-        let pj = w.apply(&t.jh);
-        let n = pj.norm();
-        let jp = if n > 0.0 && n.is_finite() {
-            pj / n
-        } else {
-            Vector3::zeros()
-        };
-        let qd = gt(&w.d, b, m);
-        let qu = gt(&w.apply(&jp), b, m);
-        let wd = 1.0 - w.f * w.f;
-        for (i, row) in self.qq.iter_mut().enumerate() {
-            for (j, acc) in row.iter_mut().enumerate().skip(i) {
-                *acc += wd * qd[i] * qd[j] + qu[i] * qu[j];
+        for q in &p.q {
+            let g = gt(&xyz(q), b, m);
+            for (i, row) in self.qq.iter_mut().enumerate() {
+                for (j, acc) in row.iter_mut().enumerate().skip(i) {
+                    *acc += g[i] * g[j];
+                }
             }
         }
-        let pr = w.apply(r);
-        let pr = w.apply(&(pr - jp * jp.dot(&pr)));
-        self.sub_gradient(&pr, b, m);
+        self.sub_gradient(&xyz(&p.project(&p.r)), b, m);
     }
 }
 
-/// The nearest point of the ellipse in the whitened metric `|P(y − C b)|`:
-/// [`super::solve_heading`] with every vector multiplied by `P`.
-fn solve_heading_weighted(y: &Vector3<f64>, e: &super::Ellipse, w: &Weight, mut psi: f64) -> f64 {
-    let v = y - e.a;
-    for _ in 0..super::INNER_MAX_ITERATIONS {
-        let (s, c) = psi.sin_cos();
-        let m = e.p * c + e.q * s;
-        let r = w.apply(&(v - m));
-        let j = w.apply(&(e.p * s - e.q * c));
-        let jj = j.norm_squared();
-        if !(jj > 0.0) || !jj.is_finite() {
+/// Per turn, the sums that eliminate its free inclination from the normal
+/// equations: with `w_i` the projected direction of a change of the turn's
+/// inclination ([`Tilted::turn_direction`]), `v = Σ Gᵀ (w_i)₃`,
+/// `s = Σ |w_i|²` and `c = Σ w_i · R̃_i`.
+#[derive(Clone, Copy)]
+struct TurnSums {
+    v: [f64; super::N_GLOBALS],
+    s: f64,
+    c: f64,
+}
+
+impl TurnSums {
+    const ZERO: TurnSums = TurnSums {
+        v: [0.0; super::N_GLOBALS],
+        s: 0.0,
+        c: 0.0,
+    };
+
+    fn add(&mut self, p: &Tilted) {
+        let w = p.turn_direction();
+        for (acc, q) in self.v.iter_mut().zip(gt(&xyz(&w), &p.t.b, &p.t.m)) {
+            *acc += q;
+        }
+        self.s += w.norm_squared();
+        self.c += w.dot(&p.project(&p.r));
+    }
+
+    fn plus(mut self, o: &TurnSums) -> TurnSums {
+        for (a, b) in self.v.iter_mut().zip(&o.v) {
+            *a += b;
+        }
+        self.s += o.s;
+        self.c += o.c;
+        self
+    }
+
+    fn usable(&self) -> bool {
+        self.s > 0.0 && self.s.is_finite()
+    }
+
+    /// `±(v vᵀ / s, v c / s)` into the normal matrix and the gradient
+    /// `g = −Jᵀ R̃`: `sign = −1` projects the direction out, `+1` puts it
+    /// back.
+    fn apply(&self, sign: f64, a: &mut Mat13, g: &mut Vec13) {
+        if !self.usable() {
+            return;
+        }
+        for i in 0..super::N_GLOBALS {
+            for j in 0..super::N_GLOBALS {
+                a[(i, j)] += sign * self.v[i] * self.v[j] / self.s;
+            }
+            g[i] -= sign * self.v[i] * self.c / self.s;
+        }
+    }
+}
+
+/// Alternations of the turns' inclinations and the nuisances in a cost
+/// evaluation at most, and the change (radians) at which they stop.
+const MAX_SHIFT_ITERATIONS: usize = 50;
+const SHIFT_TOLERANCE: f64 = 1e-13;
+
+/// Gauss–Newton iterations of a sample's `(ψ, δ)` at most.
+const TILT_MAX_ITERATIONS: usize = 40;
+
+/// The inclination of a sample of turn `k` (`k ≥ 3`: a free vertical, the
+/// common inclination).
+fn turn_inclination(inclination: f64, shift: &[f64; 3], k: usize) -> f64 {
+    inclination + shift.get(k).copied().unwrap_or(0.0)
+}
+
+/// A sample's nuisances: `min over (ψ, δ) of |y − C b(ψ, I + δ)|² + λ δ²`
+/// by Gauss–Newton from `(ψ0, 0)` (steps capped at 0.5 rad in ψ and 0.2 in
+/// δ); without a tilt the nearest point of the ellipse.
+fn solve_tilted(
+    y: &Vector3<f64>,
+    c: &Matrix3<f64>,
+    s: &Sample,
+    inclination: f64,
+    w: &Weight,
+    psi0: f64,
+) -> Heading {
+    if !w.tilts() {
+        let (si, ci) = inclination.sin_cos();
+        return Heading::new(super::solve_heading(y, &s.ellipse(c, si, ci), psi0));
+    }
+    let (ce, cu, cv) = (c * s.e, c * s.u, c * s.v);
+    let l2 = w.root_lambda * w.root_lambda;
+    let (mut psi, mut delta) = (psi0, 0.0);
+    for _ in 0..TILT_MAX_ITERATIONS {
+        let (sp, cp) = psi.sin_cos();
+        let (si, ci) = (inclination + delta).sin_cos();
+        let h = cu * cp + cv * sp;
+        let r = y - ce * si - h * ci;
+        let j = (cv * cp - cu * sp) * ci;
+        let m = ce * ci - h * si;
+        let (a11, a12, a22) = (j.norm_squared(), j.dot(&m), m.norm_squared() + l2);
+        let (b1, b2) = (j.dot(&r), m.dot(&r) - l2 * delta);
+        let det = a11 * a22 - a12 * a12;
+        if !(det > 0.0) || !det.is_finite() {
             break;
         }
-        let d2 = (jj + r.dot(&w.apply(&m))).max(0.5 * jj);
-        let step = (-r.dot(&j) / d2).clamp(-0.5, 0.5);
-        psi += step;
-        if !(step.abs() > super::INNER_STEP_TOLERANCE) {
+        let dpsi = ((a22 * b1 - a12 * b2) / det).clamp(-0.5, 0.5);
+        let ddelta = ((a11 * b2 - a12 * b1) / det).clamp(-0.2, 0.2);
+        psi += dpsi;
+        delta += ddelta;
+        if !(dpsi.abs().max(ddelta.abs()) > super::INNER_STEP_TOLERANCE) {
             break;
         }
     }
-    psi
+    Heading::tilted(psi, delta)
 }
 
 impl Problem {
-    /// [`Problem::cost`] with the whitening of [`Problem::weights`].
+    /// [`Problem::cost`] with every sample's own tilt ([`Weight`]): the
+    /// augmented cost `Σ |x − x0 − C b(ψ_i, I_k + δ_i)|² + λ_i δ_i²`,
+    /// minimised over the nuisances.
+    ///
+    /// Each turn's inclination `I + ΔI_k` is a nuisance parameter too, its shifts `ΔI_k` constrained to a zero
+    /// mean weighted by their information `s_k` ([`TurnSums`]; the common
+    /// part is `I`): variable-projection steps of the shifts alternate
+    /// with the samples' nuisances until the shifts change by less than
+    /// [`SHIFT_TOLERANCE`]; the shifts found are kept in
+    /// [`Problem::shift`] for the normal equations at `p`.
     pub(super) fn cost_weighted(&self, p: &Vec13, psi: &mut [Heading]) -> f64 {
         let (c, x0, inclination) = unpack(p);
         let Some(t) = c.try_inverse() else {
             return f64::INFINITY;
         };
-        let (si, ci) = inclination.sin_cos();
+        let mut shift = [0.0; 3];
+        let ci = inclination.cos();
+        let starts: Vec<f64> = self
+            .samples
+            .iter()
+            .map(|s| {
+                let z = t * (s.x - x0);
+                (ci * z.dot(&s.v)).atan2(ci * z.dot(&s.u))
+            })
+            .collect();
+        let solve = |shift: &[f64; 3], psi: &mut [Heading]| {
+            for (((s, w), out), &start) in self
+                .samples
+                .iter()
+                .zip(&self.weights)
+                .zip(psi.iter_mut())
+                .zip(&starts)
+            {
+                let inc = turn_inclination(inclination, shift, s.k);
+                *out = solve_tilted(&(s.x - x0), &c, s, inc, w, start);
+            }
+        };
+        solve(&shift, psi);
+        for _ in 0..MAX_SHIFT_ITERATIONS {
+            let mut turns = [TurnSums::ZERO; 3];
+            for ((s, w), h) in self.samples.iter().zip(&self.weights).zip(psi.iter()) {
+                if s.k < 3 {
+                    let inc = turn_inclination(inclination, &shift, s.k);
+                    turns[s.k].add(&Tilted::new(&c, &x0, inc, s, h, w));
+                }
+            }
+            let mut next = shift;
+            let (mut moment, mut total) = (0.0, 0.0);
+            for (k, t) in turns.iter().enumerate() {
+                if t.usable() {
+                    next[k] += t.c / t.s;
+                    moment += t.s * next[k];
+                    total += t.s;
+                }
+            }
+            if !(total > 0.0) {
+                break;
+            }
+            let mut change: f64 = 0.0;
+            for (k, t) in turns.iter().enumerate() {
+                if t.usable() {
+                    next[k] -= moment / total;
+                }
+                change = change.max((next[k] - shift[k]).abs());
+            }
+            if !change.is_finite() {
+                return f64::INFINITY;
+            }
+            shift = next;
+            solve(&shift, psi);
+            if !(change > SHIFT_TOLERANCE) {
+                break;
+            }
+        }
+        self.shift.set(shift);
         let mut cost = 0.0;
-        for ((s, w), out) in self.samples.iter().zip(&self.weights).zip(psi.iter_mut()) {
-            let e = &s.ellipse(&c, si, ci);
-            let y = s.x - x0;
-            let z = t * y;
-            let start = (ci * z.dot(&s.v)).atan2(ci * z.dot(&s.u));
-            let h = Heading::new(solve_heading_weighted(&y, e, w, start));
-            *out = h;
-            cost += w
-                .apply(&(y - e.a - e.p * h.cos - e.q * h.sin))
-                .norm_squared();
+        for ((s, w), h) in self.samples.iter().zip(&self.weights).zip(psi.iter()) {
+            let inc = turn_inclination(inclination, &shift, s.k);
+            cost += Tilted::new(&c, &x0, inc, s, h, w).r.norm_squared();
         }
         if cost.is_finite() {
             cost
@@ -205,17 +439,39 @@ impl Problem {
         }
     }
 
-    /// [`Problem::normal_equations`] with the whitening.
+    /// [`Problem::normal_equations`] with every sample's own tilt
+    /// ([`NormalAccumulator::add_tilted`]).
+    ///
+    /// The turns' inclination shifts (at the values of the last cost
+    /// evaluation) are eliminated too: the
+    /// projected Jacobian loses the directions `W_k` of each turn's
+    /// inclination but keeps their sum, the column of `I`, so
+    /// `JᵀJ − Σ_k v_k v_kᵀ / s_k + v vᵀ / s` with `v = Σ v_k`, `s = Σ s_k`
+    /// ([`TurnSums`]; the constrained shifts span the part of the `W_k`
+    /// orthogonal to their sum).
     pub(super) fn normal_equations_weighted(&self, p: &Vec13, psi: &[Heading]) -> (Mat13, Vec13) {
         let (c, x0, inclination) = unpack(p);
-        let (si, ci) = inclination.sin_cos();
+        let shift = self.shift.get();
         let mut acc = NormalAccumulator::new();
+        let mut turns = [TurnSums::ZERO; 3];
         for ((s, h), w) in self.samples.iter().zip(psi).zip(&self.weights) {
-            let t = SampleTerms::new(&c, si, ci, s, h);
-            let r = s.x - t.cb - x0;
-            acc.add_weighted(&t, w, &r);
+            let inc = turn_inclination(inclination, &shift, s.k);
+            let part = Tilted::new(&c, &x0, inc, s, h, w);
+            acc.add_tilted(&part);
+            if s.k < 3 {
+                turns[s.k].add(&part);
+            }
         }
-        acc.finish()
+        let (mut a, mut g) = acc.finish();
+        for t in &turns {
+            t.apply(-1.0, &mut a, &mut g);
+        }
+        let all = turns
+            .iter()
+            .filter(|t| t.usable())
+            .fold(TurnSums::ZERO, |sum, t| sum.plus(t));
+        all.apply(1.0, &mut a, &mut g);
+        (a, g)
     }
 }
 
@@ -231,18 +487,17 @@ struct Part {
     mm: f64,
     /// Sphere-normal residual `n̂ · r`.
     normal: f64,
-    /// `m̂`.
-    d: Vector3<f64>,
 }
 
 /// The residual parts of every sample at the estimate `res`.
 fn decompose(problem: &Problem, res: &MleResult) -> Vec<Part> {
-    let (si, ci) = res.inclination.sin_cos();
     problem
         .samples
         .iter()
         .zip(&res.headings)
         .map(|(s, &h)| {
+            let (si, ci) =
+                turn_inclination(res.inclination, &res.turn_inclination_shift, s.k).sin_cos();
             let t = SampleTerms::new(&res.c, si, ci, s, &Heading::new(h));
             let r = s.x - t.cb - res.offset;
             let mm = t.m.norm_squared();
@@ -263,7 +518,6 @@ fn decompose(problem: &Problem, res: &MleResult) -> Vec<Part> {
                 held: d.dot(&r),
                 mm,
                 normal: n.dot(&r),
-                d,
             }
         })
         .collect()
@@ -300,25 +554,23 @@ fn harmonic_residual_variance(turn: &[&Part]) -> (f64, f64) {
 /// How much a turn's wobble counts against its held component, from the
 /// lag-1 autocorrelation `ρ` of the wobble (the held residual's lag-1
 /// autocovariance over its wobble variance; the sensor noise is white):
-/// the long-run variance of a first-order autoregressive process over its
-/// variance, `(1 + ρ) / (1 − ρ)`, at most `n / 3` (a turn of `n` samples
-/// has at least three independent wobble samples left after its harmonic
-/// fit) and at most [`MAX_LONG_RUN_FACTOR`]. A slow sway is a tilt that changes a few times per turn: its
-/// samples do not average out as white noise would, and weighting them as
-/// if they did makes the held components pull the shape of the fit.
-/// Returns `(ρ, factor)`.
+/// the spectral density of a first-order autoregressive process at
+/// [`WOBBLE_HARMONIC`] cycles per turn over its variance,
+/// `(1 − ρ²) / (1 − 2ρ cos ω + ρ²)`, at least 1 and at most `n / 3` (a turn
+/// of `n` samples has at least three independent wobble samples left
+/// after its harmonic fit). A slow sway is a tilt that changes a few
+/// times per turn: its samples do not average out as white noise would,
+/// and weighting them as if they did makes the held components pull the
+/// shape of the fit. Returns `(ρ, factor)`.
 fn long_run_factor(lag1: f64, wobble_var: f64, n: usize) -> (f64, f64) {
     let rho = if wobble_var > 0.0 {
         (lag1 / wobble_var).clamp(0.0, 1.0)
     } else {
         0.0
     };
-    let cap = (n as f64 / 3.0).clamp(1.0, MAX_LONG_RUN_FACTOR);
-    let factor = if rho < 1.0 {
-        ((1.0 + rho) / (1.0 - rho)).min(cap)
-    } else {
-        cap
-    };
+    let omega = std::f64::consts::TAU * WOBBLE_HARMONIC / n.max(1) as f64;
+    let factor = ((1.0 - rho * rho) / (1.0 - 2.0 * rho * omega.cos() + rho * rho))
+        .clamp(1.0, (n as f64 / 3.0).max(1.0));
     (
         if rho.is_finite() { rho } else { 0.0 },
         if factor.is_finite() { factor } else { 1.0 },
@@ -371,6 +623,7 @@ fn estimate(problem: &Problem, res: &MleResult) -> (Wobble, [f64; 3]) {
             significant,
             correlation,
             long_run_factor: factor,
+            inclination_shift_deg: res.turn_inclination_shift[k].to_degrees(),
         });
     }
     let w = Wobble {
@@ -382,17 +635,21 @@ fn estimate(problem: &Problem, res: &MleResult) -> (Wobble, [f64; 3]) {
     (w, [0, 1, 2].map(|k| sw[k] * lr[k].sqrt()))
 }
 
-/// The whitening of every sample at `res` for the noise `σ` and the
-/// per-turn wobble `sw`.
-fn weights(problem: &Problem, res: &MleResult, sigma: f64, sw: &[f64; 3]) -> Vec<Weight> {
-    decompose(problem, res)
-        .into_iter()
-        .map(|Part { k, mm, d, .. }| {
-            let s = sw.get(k).copied().unwrap_or(0.0);
-            let f = sigma / (sigma * sigma + s * s * mm).sqrt();
+/// The tilt prior of every sample for the noise `σ` and the per-turn
+/// wobble `sw` (radians, including the long-run factor): `√λ = σ / sw`.
+fn weights(problem: &Problem, sigma: f64, sw: &[f64; 3]) -> Vec<Weight> {
+    problem
+        .samples
+        .iter()
+        .map(|s| {
+            let w = sw.get(s.k).copied().unwrap_or(0.0);
+            let root_lambda = if w > 0.0 { sigma / w } else { f64::INFINITY };
             Weight {
-                d,
-                f: if f.is_finite() { f } else { 1.0 },
+                root_lambda: if root_lambda.is_nan() {
+                    f64::INFINITY
+                } else {
+                    root_lambda
+                },
             }
         })
         .collect()
@@ -420,7 +677,7 @@ pub(super) fn refine_wobble(
     let mut current = first.clone();
     let mut reweights = 0;
     for _ in 0..MAX_REWEIGHTS {
-        problem.weights = weights(&problem, &current, report.noise_sigma, &sw);
+        problem.weights = weights(&problem, report.noise_sigma, &sw);
         let Ok(next) = refine_problem(&problem, &current.offset, &current.correction, opts) else {
             if reweights > 0 {
                 // A later reweighting did not converge: the last weighted

@@ -432,10 +432,9 @@ fn calibrate_auto(method: Method, input: &Input<'_>, opts: &Options) -> Result<C
 /// seeds of every hand-wobble case of docs/accuracy.md ("Hand wobble"),
 /// `full` — which fits the shape from the field magnitude alone and the
 /// alignment from the turn planes, so the wobble does not pull the shape —
-/// is as accurate as `mle` with a fast sway (`mle` 1.01–1.03 × its mean
-/// heading error, within 2 standard errors) and 5–8 % more accurate with a
-/// slow one (3–4 standard errors); on clean turns `mle` is not weighted, reaches
-/// the Cramér–Rao bound and stays.
+/// is 1–3 % more accurate than `mle` (1.0–2.1 standard errors of the
+/// paired difference; 2–13 % when every turn is also tilted 2°); on clean
+/// turns `mle` is not weighted, reaches the Cramér–Rao bound and stays.
 fn wobble_passes_over(cal: &Calibration) -> Option<String> {
     let w = cal.wobble.as_ref().filter(|w| w.weighted)?;
     (cal.method == Method::Mle).then(|| {
