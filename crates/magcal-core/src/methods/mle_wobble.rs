@@ -296,12 +296,17 @@ impl TurnSums {
 }
 
 /// Alternations of the turns' inclinations and the nuisances in a cost
-/// evaluation at most, and the change (radians) at which they stop.
+/// evaluation at most, and the change (radians) at which they stop (the
+/// cost is stationary in them too, as in [`TILT_STEP_TOLERANCE`]).
 const MAX_SHIFT_ITERATIONS: usize = 50;
-const SHIFT_TOLERANCE: f64 = 1e-13;
+const SHIFT_TOLERANCE: f64 = 1e-10;
 
-/// Gauss–Newton iterations of a sample's `(ψ, δ)` at most.
+/// Gauss–Newton iterations of a sample's `(ψ, δ)` at most, and the step
+/// (radians) at which they stop: the cost is stationary in the nuisances,
+/// so an error `ε` in them changes it by about `ε²` of the field's square
+/// (1e-20 here), far below the minimiser's relative tolerance.
 const TILT_MAX_ITERATIONS: usize = 40;
+const TILT_STEP_TOLERANCE: f64 = 1e-10;
 
 /// The inclination of a sample of turn `k` (`k ≥ 3`: a free vertical, the
 /// common inclination).
@@ -310,23 +315,23 @@ fn turn_inclination(inclination: f64, shift: &[f64; 3], k: usize) -> f64 {
 }
 
 /// A sample's nuisances: `min over (ψ, δ) of |y − C b(ψ, I + δ)|² + λ δ²`
-/// by Gauss–Newton from `(ψ0, 0)` (steps capped at 0.5 rad in ψ and 0.2 in
-/// δ); without a tilt the nearest point of the ellipse.
+/// by Gauss–Newton from `start` (steps capped at 0.5 rad in ψ and 0.2 in
+/// δ); without a tilt the nearest point of the ellipse from `start.psi`.
 fn solve_tilted(
     y: &Vector3<f64>,
     c: &Matrix3<f64>,
     s: &Sample,
     inclination: f64,
     w: &Weight,
-    psi0: f64,
+    start: &Heading,
 ) -> Heading {
     if !w.tilts() {
         let (si, ci) = inclination.sin_cos();
-        return Heading::new(super::solve_heading(y, &s.ellipse(c, si, ci), psi0));
+        return Heading::new(super::solve_heading(y, &s.ellipse(c, si, ci), start.psi));
     }
     let (ce, cu, cv) = (c * s.e, c * s.u, c * s.v);
     let l2 = w.root_lambda * w.root_lambda;
-    let (mut psi, mut delta) = (psi0, 0.0);
+    let (mut psi, mut delta) = (start.psi, start.delta);
     for _ in 0..TILT_MAX_ITERATIONS {
         let (sp, cp) = psi.sin_cos();
         let (si, ci) = (inclination + delta).sin_cos();
@@ -344,7 +349,7 @@ fn solve_tilted(
         let ddelta = ((a11 * b2 - a12 * b1) / det).clamp(-0.2, 0.2);
         psi += dpsi;
         delta += ddelta;
-        if !(dpsi.abs().max(ddelta.abs()) > super::INNER_STEP_TOLERANCE) {
+        if !(dpsi.abs().max(ddelta.abs()) > TILT_STEP_TOLERANCE) {
             break;
         }
     }
@@ -377,19 +382,25 @@ impl Problem {
                 (ci * z.dot(&s.v)).atan2(ci * z.dot(&s.u))
             })
             .collect();
+        // The first pass from the nearest point's start and no tilt, each
+        // later one from the previous pass (the same sequence for the same
+        // `p`: the cost stays a function of `p`).
+        for (((s, w), out), &start) in self
+            .samples
+            .iter()
+            .zip(&self.weights)
+            .zip(psi.iter_mut())
+            .zip(&starts)
+        {
+            let inc = turn_inclination(inclination, &shift, s.k);
+            *out = solve_tilted(&(s.x - x0), &c, s, inc, w, &Heading::new(start));
+        }
         let solve = |shift: &[f64; 3], psi: &mut [Heading]| {
-            for (((s, w), out), &start) in self
-                .samples
-                .iter()
-                .zip(&self.weights)
-                .zip(psi.iter_mut())
-                .zip(&starts)
-            {
+            for ((s, w), out) in self.samples.iter().zip(&self.weights).zip(psi.iter_mut()) {
                 let inc = turn_inclination(inclination, shift, s.k);
-                *out = solve_tilted(&(s.x - x0), &c, s, inc, w, start);
+                *out = solve_tilted(&(s.x - x0), &c, s, inc, w, out);
             }
         };
-        solve(&shift, psi);
         for _ in 0..MAX_SHIFT_ITERATIONS {
             let mut turns = [TurnSums::ZERO; 3];
             for ((s, w), h) in self.samples.iter().zip(&self.weights).zip(psi.iter()) {
