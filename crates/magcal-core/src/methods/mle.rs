@@ -348,6 +348,14 @@ impl Sample {
         }
     }
 
+    /// The heading to start the nearest-point search from: that of the
+    /// sample corrected by `t = C⁻¹`, in the turn's plane (`ci = cos I`,
+    /// whose sign flips it for `|I| > 90°`).
+    fn start_heading(&self, t: &Matrix3<f64>, x0: &Vector3<f64>, ci: f64) -> f64 {
+        let z = t * (self.x - x0);
+        (ci * z.dot(&self.v)).atan2(ci * z.dot(&self.u))
+    }
+
     fn ellipse(&self, c: &Matrix3<f64>, si: f64, ci: f64) -> Ellipse {
         Ellipse {
             a: c * self.e * si,
@@ -687,9 +695,7 @@ impl Problem {
         for (s, out) in self.samples.iter().zip(psi.iter_mut()) {
             let e = &s.ellipse(&c, si, ci);
             let y = s.x - x0;
-            let z = t * y;
-            let start = (ci * z.dot(&s.v)).atan2(ci * z.dot(&s.u));
-            let h = Heading::new(solve_heading(&y, e, start));
+            let h = Heading::new(solve_heading(&y, e, s.start_heading(&t, &x0, ci)));
             *out = h;
             cost += (y - e.a - e.p * h.cos - e.q * h.sin).norm_squared();
         }

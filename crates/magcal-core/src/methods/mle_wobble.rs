@@ -361,9 +361,9 @@ impl Problem {
     /// augmented cost `Σ |x − x0 − C b(ψ_i, I_k + δ_i)|² + λ_i δ_i²`,
     /// minimised over the nuisances.
     ///
-    /// Each turn's inclination `I + ΔI_k` is a nuisance parameter too, its shifts `ΔI_k` constrained to a zero
-    /// mean weighted by their information `s_k` ([`TurnSums`]; the common
-    /// part is `I`): variable-projection steps of the shifts alternate
+    /// Each turn's inclination `I + ΔI_k` is a nuisance parameter too, its
+    /// shifts `ΔI_k` constrained to a zero mean weighted by their
+    /// information `s_k` ([`TurnSums`]; the common part is `I`): variable-projection steps of the shifts alternate
     /// with the samples' nuisances until the shifts change by less than
     /// [`SHIFT_TOLERANCE`]; the shifts found are kept in
     /// [`Problem::shift`] for the normal equations at `p`.
@@ -374,26 +374,12 @@ impl Problem {
         };
         let mut shift = [0.0; 3];
         let ci = inclination.cos();
-        let starts: Vec<f64> = self
-            .samples
-            .iter()
-            .map(|s| {
-                let z = t * (s.x - x0);
-                (ci * z.dot(&s.v)).atan2(ci * z.dot(&s.u))
-            })
-            .collect();
-        // The first pass from the nearest point's start and no tilt, each
-        // later one from the previous pass (the same sequence for the same
-        // `p`: the cost stays a function of `p`).
-        for (((s, w), out), &start) in self
-            .samples
-            .iter()
-            .zip(&self.weights)
-            .zip(psi.iter_mut())
-            .zip(&starts)
-        {
-            let inc = turn_inclination(inclination, &shift, s.k);
-            *out = solve_tilted(&(s.x - x0), &c, s, inc, w, &Heading::new(start));
+        // The first pass (no shift yet) from the unweighted start and no
+        // tilt, each later one from the previous pass (the same sequence
+        // for the same `p`: the cost stays a function of `p`).
+        for ((s, w), out) in self.samples.iter().zip(&self.weights).zip(psi.iter_mut()) {
+            let start = Heading::new(s.start_heading(&t, &x0, ci));
+            *out = solve_tilted(&(s.x - x0), &c, s, inclination, w, &start);
         }
         let solve = |shift: &[f64; 3], psi: &mut [Heading]| {
             for ((s, w), out) in self.samples.iter().zip(&self.weights).zip(psi.iter_mut()) {

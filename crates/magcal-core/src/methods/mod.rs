@@ -343,12 +343,12 @@ fn calibrate_auto(method: Method, input: &Input<'_>, opts: &Options) -> Result<C
                     outcome: "chosen".into(),
                     reason: None,
                 });
+                let mut cal = cal;
                 if let Some((_, mle)) = passed_over.take() {
                     let w = mle.wobble.as_ref();
                     let worst = w
                         .map(|w| w.turns.iter().map(|t| t.sigma_w_deg).fold(0.0, f64::max))
                         .unwrap_or(0.0);
-                    let mut cal = cal;
                     cal.warnings.insert(
                         0,
                         format!(
@@ -356,10 +356,8 @@ fn calibrate_auto(method: Method, input: &Input<'_>, opts: &Options) -> Result<C
                             cal.method
                         ),
                     );
-                    chosen = Some(cal);
-                } else {
-                    chosen = Some(cal);
                 }
+                chosen = Some(cal);
             }
             // Ctrl-C ends `auto`, not just the candidate that was running;
             // so do unsettled signs (every method would be as wrong).
