@@ -116,10 +116,10 @@ pub fn report_lines(cal: &Calibration, flight: Option<&FlightLog>, args: &Calibr
         out.push_str(&format!(
             "wobble of the turns (sigma_w): {}{}\n",
             turns.join(", "),
-            if w.weighted {
-                "; the turns are weighted by it"
-            } else {
-                ""
+            match (w.weighted, w.pooled) {
+                (true, true) => "; the turns are weighted by the largest (they agree)",
+                (true, false) => "; the turns are weighted by it",
+                _ => "",
             }
         ));
     }

@@ -74,10 +74,10 @@ fn heading(sim: &Simulation, method: Method) -> (f64, Option<magcal_core::method
 const UNDETECTED_SHARE: f64 = 0.01;
 
 /// `mle`'s mean heading error over `full`'s at most, per case: measured
-/// 0.99–1.03 on the default 24 seeds and 1.01–1.03 on 200
-/// (docs/accuracy.md); white-noise weighting (the deliberate mutant
-/// `long-run-factor-dropped`) exceeds it.
-const MAX_RATIO_TO_FULL: f64 = 1.06;
+/// 0.988–1.019 on the default 24 seeds (docs/accuracy.md has 200);
+/// white-noise weighting (the deliberate mutant `long-run-factor-dropped`)
+/// exceeds it.
+const MAX_RATIO_TO_FULL: f64 = 1.04;
 /// Seeds per case: 24, or `MAGCAL_WOBBLE_SEEDS` (docs/accuracy.md's table
 /// is made with 200). With 4 seeds, as this test first had, the ratio to
 /// `full` of one case moved by ±0.2 from one seed set to the next.
@@ -100,9 +100,9 @@ fn first_seed() -> u64 {
 
 /// Every case of docs/accuracy.md: σ_w within ±30 % of the simulated one
 /// for every turn whose wobble is detected (the ratio farthest from 1
-/// per case 0.79–0.97 over 200 seeds), at most [`UNDETECTED_SHARE`] of the turns undetected; the
+/// per case 0.80–0.97 over 200 seeds), at most [`UNDETECTED_SHARE`] of the turns undetected; the
 /// weighting lowers the mean heading error of `mle` to below 0.8 of the
-/// unweighted one (measured 0.66–0.68 on the default 24 seeds, 0.72–0.74
+/// unweighted one (measured 0.66–0.68 on the default 24 seeds, 0.71–0.72
 /// on 200); against `full` it is at most [`MAX_RATIO_TO_FULL`] times
 /// `full` (docs/accuracy.md).
 #[test]
@@ -110,9 +110,9 @@ fn wobble_is_estimated_within_30_percent_and_weighting_it_helps() {
     let (seeds, first) = (seeds(), first_seed());
     println!("{seeds} seeds per case ({first}, {}, ...)", first + 1);
     println!(
-        "| rms (deg) | correlation (turns) | true sigma_w (deg) | estimated (deg) | worst ratio | mle (deg) | mle unweighted (deg) | full (deg) | mle / full | mle - full (deg) | undetected turns (largest, deg) |"
+        "| rms (deg) | correlation (turns) | true sigma_w (deg) | estimated (deg) | worst ratio | mle (deg) | mle unweighted (deg) | full (deg) | mle / full | mle - full (deg) | undetected turns (largest, deg) | turns pooled |"
     );
-    println!("|---|---|---|---|---|---|---|---|---|---|---|");
+    println!("|---|---|---|---|---|---|---|---|---|---|---|---|");
     let mut failures = Vec::new();
     for rms in [0.5, 1.0, 2.0] {
         for corr in [0.05, 0.2] {
@@ -120,6 +120,7 @@ fn wobble_is_estimated_within_30_percent_and_weighting_it_helps() {
             let (mut t_sum, mut s_sum, mut worst) = (0.0, 0.0, 1.0f64);
             let mut diff = Vec::new();
             let (mut undetected, mut missed) = (0usize, 0.0f64);
+            let mut pooled = 0usize;
             for seed in 0..seeds {
                 let sim = wobbly(first + seed, rms, corr);
                 let truth = true_sigma_w(&sim);
@@ -134,6 +135,7 @@ fn wobble_is_estimated_within_30_percent_and_weighting_it_helps() {
                 e_full += f / seeds as f64;
                 diff.push(m - f);
                 let w = w.expect("mle reports the wobble");
+                pooled += usize::from(w.pooled);
                 if !w.weighted {
                     failures.push(format!(
                         "rms {rms} corr {corr} seed {seed}: not weighted: {w:?}"
@@ -166,7 +168,7 @@ fn wobble_is_estimated_within_30_percent_and_weighting_it_helps() {
             let d = diff.iter().sum::<f64>() / n;
             let se = (diff.iter().map(|v| (v - d).powi(2)).sum::<f64>() / (n - 1.0) / n).sqrt();
             println!(
-                "| {rms} | {corr} | {t_sum:.3} | {s_sum:.3} | {worst:.2} | {e_mle:.3} | {e_plain:.3} | {e_full:.3} | {:.3} | {d:+.3} ± {se:.3} | {undetected} of {}{} |",
+                "| {rms} | {corr} | {t_sum:.3} | {s_sum:.3} | {worst:.2} | {e_mle:.3} | {e_plain:.3} | {e_full:.3} | {:.3} | {d:+.3} ± {se:.3} | {undetected} of {}{} | {pooled} of {seeds} |",
                 e_mle / e_full,
                 3 * seeds,
                 if undetected > 0 {
@@ -184,6 +186,13 @@ fn wobble_is_estimated_within_30_percent_and_weighting_it_helps() {
             if !(e_mle < 0.8 * e_plain) {
                 failures.push(format!(
                     "rms {rms} corr {corr}: mle {e_mle:.4} deg, unweighted {e_plain:.4} deg"
+                ));
+            }
+            // Every turn's wobble is significant here, so every fit pools
+            // (methods.md: the turns share the largest weight).
+            if pooled < seeds as usize {
+                failures.push(format!(
+                    "rms {rms} corr {corr}: the turns pooled in {pooled} of {seeds} fits"
                 ));
             }
             if !(e_mle < MAX_RATIO_TO_FULL * e_full) {

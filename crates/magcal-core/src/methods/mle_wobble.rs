@@ -36,6 +36,12 @@
 //! its variance (at least 1, at most `n_k / 3`; [`TurnWobble::long_run_factor`]),
 //! `ρ_k` measured from the same held-component residuals.
 //!
+//! One hand makes the three turns, and every significant turn is
+//! weighted by the largest `σ_w,k √g_k` of them ([`Wobble::pooled`]).
+//! Per-turn weights rest on a few independent stretches of sway per turn
+//! (a slow sway has about five): a turn weighted up by that chance pulls
+//! the alignment with its own sway. `full` weights its turns alike too.
+//!
 //! Otherwise the fit is repeated with the wobble in the model
 //! (iteratively reweighted: the weights are held for one
 //! Levenberg–Marquardt run and re-estimated after it, until `σ_w` changes
@@ -77,17 +83,18 @@ pub const MAX_REWEIGHTS: usize = 6;
 
 /// The frequency, in cycles per turn, at which the weighting takes the
 /// spectral density of a turn's correlated wobble ([`TurnWobble::long_run_factor`]):
-/// `g = (1 − ρ²) / (1 − 2ρ cos ω + ρ²)` at `ω = 2π · 5 / n` radians per
-/// sample. Chosen on the simulator's Ornstein–Uhlenbeck tilt
-/// (docs/accuracy.md, "Hand wobble"): of the frequencies 1, 1.5, 2, 3, 5,
-/// 8 and 12 and the caps 3, 6, 15, 25, 40, 60 and 1000 on the long-run
-/// factor `(1 + ρ)/(1 − ρ)` (frequency 0), 5 has the smallest worst ratio
-/// of the mean heading error to `full`'s over the six cases on both seed
-/// sets together (1.032 on seeds 100–199, 1.029 on 200–299; a cap of 40:
-/// 1.027 and 1.046; the cap of 6 used before the turns' inclinations were
-/// freed: 1.078 on 100–199). The long-run factor itself (no cap) made a
-/// 2° sway 1.05 × `full`.
-pub const WOBBLE_HARMONIC: f64 = 5.0;
+/// `g = (1 − ρ²) / (1 − 2ρ cos ω + ρ²)` at `ω = 2π · 1 / n` radians per
+/// sample. A turn's alignment is the first harmonic of its held
+/// component (a rotation of the turn's axis moves it by `cos ψ` and
+/// `sin ψ`), so what a sway costs the alignment is its spectral density
+/// at one cycle per turn. Chosen on the simulator's Ornstein–Uhlenbeck
+/// tilt with the turns pooled ([`Wobble::pooled`]; docs/accuracy.md,
+/// "Hand wobble"): the worst ratio of the mean heading error to `full`'s
+/// over the six cases on seeds 100–199 is 1.003 at 1 and at 2 cycles per
+/// turn, 1.014 at 5; the long-run factor `(1 + ρ)/(1 − ρ)` (frequency 0)
+/// with the turns' rms pooled: 1.018. Per turn, without pooling, 5 cycles
+/// had been the best (1.032).
+pub const WOBBLE_HARMONIC: f64 = 1.0;
 
 /// The wobble of one turn.
 #[derive(Debug, Clone, PartialEq)]
@@ -117,6 +124,12 @@ pub struct TurnWobble {
     /// the turn's average tilt about the horizontal axis perpendicular to
     /// the field, which a slow sway makes (0 when not weighted).
     pub inclination_shift_deg: f64,
+    /// The wobble the weighting assumes for the turn, degrees of tilt:
+    /// the largest `σ_w √g` ([`TurnWobble::long_run_factor`]) of the
+    /// significant turns ([`Wobble::pooled`]); 0 when not significant (the
+    /// turn's samples get no tilt).
+    #[cfg_attr(feature = "serde", serde(default))]
+    pub weighting_deg: f64,
 }
 
 /// The wobble estimate of a three-turn fit.
@@ -135,6 +148,10 @@ pub struct Wobble {
     pub weighted: bool,
     /// Reweighted runs made (0 when not weighted).
     pub reweights: usize,
+    /// Whether two or more significant turns share one weight, the largest
+    /// of their `σ_w,k √g_k` (every significant turn is weighted by it).
+    #[cfg_attr(feature = "serde", serde(default))]
+    pub pooled: bool,
 }
 
 /// The wobble prior of one sample: in the weighted fit the sample has its
@@ -621,15 +638,38 @@ fn estimate(problem: &Problem, res: &MleResult) -> (Wobble, [f64; 3]) {
             correlation,
             long_run_factor: factor,
             inclination_shift_deg: res.turn_inclination_shift[k].to_degrees(),
+            weighting_deg: 0.0,
         });
+    }
+    let eff = pooled_wobble(&[0, 1, 2].map(|k| sw[k] * lr[k].sqrt()));
+    let pooled = eff.iter().filter(|e| **e > 0.0).count() >= 2;
+    for t in &mut turns {
+        t.weighting_deg = eff[t.axis.index()].to_degrees();
     }
     let w = Wobble {
         noise_sigma: sigma2.sqrt(),
         turns,
         weighted: false,
         reweights: 0,
+        pooled,
     };
-    (w, [0, 1, 2].map(|k| sw[k] * lr[k].sqrt()))
+    (w, eff)
+}
+
+/// The weighting's wobble of every turn (radians, `σ_w √g`; 0 for a turn
+/// without significant wobble): the largest of them for every significant
+/// turn (module documentation). Measured on the simulator's sway
+/// (docs/accuracy.md, "Hand wobble"): with per-turn weights `mle` was
+/// 4–7 % behind `full` on seeds 100–199; with their rms for every turn up
+/// to 1.8 %; with the largest at most 0.3 %. Pooling only the turns whose
+/// `σ_w²` agreed within 3 standard deviations (each turn with
+/// `n (1 − ρ²)/(1 + ρ²)` effective degrees of freedom) left about 5 % of
+/// the slow-sway fits per turn and a 1° slow sway 1.7 % behind `full` on
+/// 200 seeds: the estimated `ρ` is low (the fit absorbs the lowest
+/// harmonics), so the test was too strict.
+fn pooled_wobble(eff: &[f64; 3]) -> [f64; 3] {
+    let largest = eff.iter().copied().fold(0.0, f64::max);
+    eff.map(|e| if e > 0.0 { largest } else { 0.0 })
 }
 
 /// The tilt prior of every sample for the noise `σ` and the per-turn
@@ -703,4 +743,18 @@ pub(super) fn refine_wobble(
     report.reweights = reweights;
     current.wobble = Some(report);
     Ok(current)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::pooled_wobble;
+
+    /// Every significant turn gets the largest wobble; a turn without
+    /// significant wobble keeps none (its samples get no tilt).
+    #[test]
+    fn every_significant_turn_is_weighted_by_the_largest_wobble() {
+        assert_eq!(pooled_wobble(&[0.01, 0.03, 0.02]), [0.03; 3]);
+        assert_eq!(pooled_wobble(&[0.01, 0.0, 0.02]), [0.02, 0.0, 0.02]);
+        assert_eq!(pooled_wobble(&[0.0; 3]), [0.0; 3]);
+    }
 }

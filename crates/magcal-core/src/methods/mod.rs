@@ -428,11 +428,13 @@ fn calibrate_auto(method: Method, input: &Input<'_>, opts: &Options) -> Result<C
 /// Why `auto` sets a successful `mle` aside for the `full` after it: its
 /// turns wobble significantly (`wobble.weighted`). Over 200 simulated
 /// seeds of every hand-wobble case of docs/accuracy.md ("Hand wobble"),
-/// `full` — which fits the shape from the field magnitude alone and the
-/// alignment from the turn planes, so the wobble does not pull the shape —
-/// is 1–3 % more accurate than `mle` (1.0–2.1 standard errors of the
-/// paired difference; 2–13 % when every turn is also tilted 2°); on clean
-/// turns `mle` is not weighted, reaches the Cramér–Rao bound and stays.
+/// `mle` with its turns sharing one weight is level with `full` (0.990–1.006
+/// × its mean heading error, every paired difference within 1.8 standard
+/// errors); with every turn also tilted 2°, which no turn-only method
+/// observes, `full` — the shape from the field magnitude alone, the
+/// alignment from the turn planes — was 2–13 % more accurate (measured
+/// before the turns shared one weight). On clean turns `mle` is not
+/// weighted, reaches the Cramér–Rao bound and stays.
 fn wobble_passes_over(cal: &Calibration) -> Option<String> {
     let w = cal.wobble.as_ref().filter(|w| w.weighted)?;
     (cal.method == Method::Mle).then(|| {
